@@ -1,0 +1,1 @@
+"""Reference LSTM and Transformer IMU-bias predictors for HelmetPoser (paper Section II-C, IV)."""
