@@ -27,10 +27,10 @@ _LAZY = {
 __all__ = ["__version__", *_LAZY]
 
 if TYPE_CHECKING:  # pragma: no cover
-    from helmetposer_data.bag import read_imu, read_vicon
-    from helmetposer_data.cache import convert_bag, open_sequence
-    from helmetposer_data.dataset import HelmetPoserDataset
-    from helmetposer_data.groundtruth import compute_ground_truth
+    from helmetposer_data.bag import read_imu, read_vicon  # noqa: F401
+    from helmetposer_data.cache import convert_bag, open_sequence  # noqa: F401
+    from helmetposer_data.dataset import HelmetPoserDataset  # noqa: F401
+    from helmetposer_data.groundtruth import compute_ground_truth  # noqa: F401
 
 
 def __getattr__(name: str) -> Any:

@@ -169,11 +169,22 @@ MOTIONS: dict[str, Motion] = {
     )
 }
 
+_IMU_MSG = "sensor_msgs/msg/Imu"
+
 IMUS: dict[str, Imu] = {
     i.name: i
     for i in (
-        Imu("livox", "/livox/imu", "TDK ICM40609 (in Livox Mid-360)", 200.0, "sensor_msgs/msg/Imu", "g"),
-        Imu("vectornav", "/vectorNAV/IMU", "VectorNav VN-100", 200.0, "sensor_msgs/msg/Imu", "m/s^2"),
+        Imu(
+            "livox",
+            "/livox/imu",
+            "TDK ICM40609 (in Livox Mid-360)",
+            200.0,
+            "sensor_msgs/msg/Imu",
+            "g",
+        ),
+        Imu(
+            "vectornav", "/vectorNAV/IMU", "VectorNav VN-100", 200.0, "sensor_msgs/msg/Imu", "m/s^2"
+        ),
     )
 }
 
@@ -184,13 +195,26 @@ SEQUENCES: dict[str, Sequence] = {
 }
 
 _MOTION_ALIASES = {
-    "w": "w", "walk": "w", "walking": "w",
-    "r": "r", "run": "r", "running": "r",
-    "c": "c", "climb": "c", "climbing": "c", "stair": "c", "stairs": "c",
+    "w": "w",
+    "walk": "w",
+    "walking": "w",
+    "r": "r",
+    "run": "r",
+    "running": "r",
+    "c": "c",
+    "climb": "c",
+    "climbing": "c",
+    "stair": "c",
+    "stairs": "c",
 }
 _IMU_ALIASES = {
-    "livox": "livox", "icm40609": "livox", "mid360": "livox", "/livox/imu": "livox",
-    "vectornav": "vectornav", "vn100": "vectornav", "vn-100": "vectornav",
+    "livox": "livox",
+    "icm40609": "livox",
+    "mid360": "livox",
+    "/livox/imu": "livox",
+    "vectornav": "vectornav",
+    "vn100": "vectornav",
+    "vn-100": "vectornav",
     "/vectornav/imu": "vectornav",
 }
 
