@@ -1,0 +1,449 @@
+"""Ground-truth IMU biases: where the bias is computed (paper Eq. 9-10), and a denoised track.
+
+Pipeline per window ``k`` (samples ``[start, stop]``, frame ``b_k`` = IMU at the window start):
+
+1. ``vicon_deltas``: the pre-integration terms that the ground-truth motion implies (Eq. 9).
+2. ``solve_window_biases``: the constant biases that make the IMU's pre-integration match them
+   (Eq. 10 solved by least squares, re-integrated until converged).
+3. ``denoise_biases``: a smooth bias track over time from the per-window estimates.
+
+Gravity convention (differs in sign from the paper's Eq. 9, same physics): the world is z up,
+``g_W = (0, 0, -g)`` and the accelerometer measures ``f = R_WI^T (a_WI - g_W) + b_a``. With
+``a_WI = R_WI f_true + g_W`` integrated over ``[t0, t1]`` (``dt = t1 - t0``)::
+
+    p1 = p0 + v0 dt + 0.5 g_W dt^2 + R0 alpha      v1 = v0 + g_W dt + R0 beta
+
+so ``alpha_gt = R0^T (p1 - p0 - v0 dt - 0.5 g_W dt^2)``, ``beta_gt = R0^T (v1 - v0 - g_W dt)``
+and ``gamma_gt = q0^-1 q1``. The paper (following VINS-Mono) writes ``+ 0.5 g^w dt^2`` and
+``+ g^w dt`` because its ``g^w = (0, 0, +g)`` is the negated gravity acceleration:
+``g^w = -g_W``, so both forms are the same equation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from helmetposer_data.preintegration import (
+    Preintegrated,
+    PreintegrationError,
+    Scheme,
+    Windows,
+    matrix_to_quat_wxyz,
+    preintegrate,
+    quat_wxyz_to_matrix,
+    rotation_log,
+    so3_exp,
+)
+from helmetposer_data.registry import DEFAULT_GRAVITY
+
+if TYPE_CHECKING:  # pragma: no cover
+    from helmetposer_data.interpolation import PoseTrack
+
+__all__ = [
+    "DEFAULT_DENOISE_TIMESCALE_S",
+    "GroundTruthDeltas",
+    "WindowBiases",
+    "denoise_biases",
+    "solve_window_biases",
+    "vicon_deltas",
+]
+
+#: Default Gaussian timescale (sigma, seconds) of ``denoise_biases``; chosen from the
+#: synthetic-twin measurements in docs/GROUNDTRUTH.md.
+DEFAULT_DENOISE_TIMESCALE_S = 10.0
+
+#: Convergence thresholds of the per-window solver: the last bias update must be below these.
+DEFAULT_TOLERANCE_GYRO = 1e-7  # rad/s
+DEFAULT_TOLERANCE_ACC = 1e-6  # m/s^2
+
+
+@dataclass(frozen=True)
+class GroundTruthDeltas:
+    """Pre-integration terms implied by the ground-truth motion of the IMU frame (Eq. 9).
+
+    Attributes:
+        alpha: (K,3) ``R0^T (p1 - p0 - v0 dt - 0.5 g_W dt^2)`` [m].
+        beta: (K,3) ``R0^T (v1 - v0 - g_W dt)`` [m/s].
+        gamma_wxyz: (K,4) ``q0^-1 q1`` (w >= 0).
+        dt: (K,) window durations [s].
+        valid: (K,) False where any sample of the window has an invalid or non-finite pose.
+    """
+
+    alpha: np.ndarray
+    beta: np.ndarray
+    gamma_wxyz: np.ndarray
+    dt: np.ndarray
+    valid: np.ndarray
+
+
+@dataclass(frozen=True)
+class WindowBiases:
+    """Per-window ground-truth biases (Eq. 10) with quality fields.
+
+    Attributes:
+        bias_acc: (K,3) accelerometer bias [m/s^2], constant over the window.
+        bias_gyro: (K,3) gyroscope bias [rad/s].
+        residual_alpha: (K,) ``||alpha_gt - alpha_hat(b)||`` after the fit [m].
+        residual_beta: (K,) ``||beta_gt - beta_hat(b)||`` after the fit [m/s].
+        residual_gamma: (K,) ``||Log(gamma_hat(b)^-1 gamma_gt)||`` after the fit [rad].
+        cond: (K,) condition number of the accelerometer least-squares system.
+        n_iter: (K,) re-integrations until the update fell below the tolerance.
+        converged: (K,) the last update was below the tolerance (and everything finite).
+    """
+
+    bias_acc: np.ndarray
+    bias_gyro: np.ndarray
+    residual_alpha: np.ndarray
+    residual_beta: np.ndarray
+    residual_gamma: np.ndarray
+    cond: np.ndarray
+    n_iter: np.ndarray
+    converged: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.bias_acc.shape[0])
+
+
+# --------------------------------------------------------------------------- Eq. 9
+
+
+def _invalid_sample_windows(windows: Windows, sample_ok: np.ndarray) -> np.ndarray:
+    """(K,) True where any sample in ``[start, stop]`` is not ok (prefix-sum count)."""
+    bad = np.concatenate([[0], np.cumsum(~sample_ok)])
+    return (bad[windows.stop + 1] - bad[windows.start]) > 0
+
+
+def vicon_deltas(
+    track: PoseTrack, windows: Windows, gravity: float = DEFAULT_GRAVITY
+) -> GroundTruthDeltas:
+    """Ground-truth alpha, beta, gamma of every window (Eq. 9, in our gravity convention).
+
+    Args:
+        track: Ground truth of the IMU frame sampled at the IMU sample times that ``windows``
+            index (``p = p_WI``, ``q_wxyz = q_WI``, ``v = v_WI``, ``valid``).
+        windows: The pre-integration windows.
+        gravity: Gravity magnitude [m/s^2]; ``g_W = (0, 0, -gravity)``.
+
+    Returns:
+        The ground-truth deltas, with ``valid`` False for windows touching invalid poses.
+
+    Raises:
+        PreintegrationError: The track does not cover the windows' sample indices.
+    """
+    n = np.asarray(track.t).shape[0]
+    if len(windows) and int(np.max(windows.stop)) >= n:
+        raise PreintegrationError(
+            f"the pose track has {n} samples but the windows index up to "
+            f"{int(np.max(windows.stop))}; sample the track at the same times as the IMU"
+        )
+    p, v = np.asarray(track.p, float), np.asarray(track.v, float)
+    q = np.asarray(track.q_wxyz, float)
+    i0, i1 = windows.start, windows.stop
+    dt = np.asarray(track.t, float)[i1] - np.asarray(track.t, float)[i0]
+    g_w = np.array([0.0, 0.0, -float(gravity)])
+    R0 = quat_wxyz_to_matrix(q[i0])
+    R0T = np.swapaxes(R0, 1, 2)
+    d_p = p[i1] - p[i0] - v[i0] * dt[:, None] - 0.5 * g_w * dt[:, None] ** 2
+    d_v = v[i1] - v[i0] - g_w * dt[:, None]
+    alpha = np.einsum("kij,kj->ki", R0T, d_p)
+    beta = np.einsum("kij,kj->ki", R0T, d_v)
+    gamma = matrix_to_quat_wxyz(R0T @ quat_wxyz_to_matrix(q[i1]))
+    sample_ok = np.asarray(track.valid, bool) & np.isfinite(p).all(1) & np.isfinite(v).all(1)
+    sample_ok &= np.isfinite(q).all(1)
+    valid = ~_invalid_sample_windows(windows, sample_ok)
+    return GroundTruthDeltas(alpha=alpha, beta=beta, gamma_wxyz=gamma, dt=dt, valid=valid)
+
+
+# --------------------------------------------------------------------------- Eq. 10 solver
+
+
+def _as_deltas(
+    truth: PoseTrack | GroundTruthDeltas, windows: Windows, gravity: float
+) -> GroundTruthDeltas:
+    if isinstance(truth, GroundTruthDeltas):
+        if truth.alpha.shape != (len(windows), 3):
+            raise PreintegrationError(
+                f"ground-truth deltas are for {truth.alpha.shape[0]} windows but {len(windows)} "
+                "windows were given; compute them with vicon_deltas(track, windows)"
+            )
+        return truth
+    return vicon_deltas(truth, windows, gravity)
+
+
+def _gyro_update(pre: Preintegrated, gamma_gt_R: np.ndarray) -> np.ndarray:
+    """Gyro bias update from ``Log(gamma_hat^-1 gamma_gt) = J_gamma_bg d_bg``."""
+    r_gamma = rotation_log(np.swapaxes(pre.rotation, 1, 2) @ gamma_gt_R)
+    return np.linalg.solve(pre.J_gamma_bg, r_gamma[..., None])[..., 0]
+
+
+def _acc_system(
+    pre: Preintegrated,
+    deltas: GroundTruthDeltas,
+    d_bg: np.ndarray,
+    weights: tuple[float, float],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked ``[J_alpha_ba; J_beta_ba] d_ba = rhs`` (K,6,3), (K,6) with row weights."""
+    w_alpha, w_beta = weights
+    r_alpha = deltas.alpha - pre.alpha - np.einsum("kij,kj->ki", pre.J_alpha_bg, d_bg)
+    r_beta = deltas.beta - pre.beta - np.einsum("kij,kj->ki", pre.J_beta_bg, d_bg)
+    A = np.concatenate([w_alpha * pre.J_alpha_ba, w_beta * pre.J_beta_ba], axis=1)
+    rhs = np.concatenate([w_alpha * r_alpha, w_beta * r_beta], axis=1)
+    return A, rhs
+
+
+def _least_squares(A: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Batched least squares by SVD: solution (K,3) and condition number (K,)."""
+    U, S, Vt = np.linalg.svd(A, full_matrices=False)
+    coeff = np.einsum("kji,kj->ki", U, rhs) / S
+    return np.einsum("kji,kj->ki", Vt, coeff), S[:, 0] / S[:, -1]
+
+
+def _sanitize_systems(pre: Preintegrated, finite: np.ndarray) -> Preintegrated:
+    """Replace non-finite windows by a harmless well-posed system (their result is NaN-ed)."""
+    if finite.all():
+        return pre
+    eye = -np.eye(3)
+    fields = {}
+    for name in ("J_alpha_ba", "J_beta_ba", "J_gamma_bg"):
+        arr = getattr(pre, name).copy()
+        arr[~finite] = eye
+        fields[name] = arr
+    for name in ("J_alpha_bg", "J_beta_bg"):
+        arr = getattr(pre, name).copy()
+        arr[~finite] = 0.0
+        fields[name] = arr
+    alpha, beta, gamma = pre.alpha.copy(), pre.beta.copy(), pre.gamma_wxyz.copy()
+    alpha[~finite] = 0.0
+    beta[~finite] = 0.0
+    gamma[~finite] = [1.0, 0.0, 0.0, 0.0]
+    return Preintegrated(
+        alpha=alpha, beta=beta, gamma_wxyz=gamma, dt=pre.dt, scheme=pre.scheme, **fields
+    )
+
+
+def _finite_windows(pre: Preintegrated, deltas: GroundTruthDeltas) -> np.ndarray:
+    arrays = (pre.alpha, pre.beta, pre.gamma_wxyz, deltas.alpha, deltas.beta, deltas.gamma_wxyz)
+    ok = np.ones(len(deltas.dt), bool)
+    for arr in arrays:
+        ok &= np.isfinite(arr).all(axis=1)
+    for arr in (pre.J_alpha_ba, pre.J_alpha_bg, pre.J_beta_ba, pre.J_beta_bg, pre.J_gamma_bg):
+        ok &= np.isfinite(arr).all(axis=(1, 2))
+    return ok
+
+
+def solve_window_biases(
+    t: np.ndarray,
+    acc: np.ndarray,
+    gyro: np.ndarray,
+    windows: Windows,
+    truth: PoseTrack | GroundTruthDeltas,
+    *,
+    gravity: float = DEFAULT_GRAVITY,
+    scheme: Scheme = "midpoint",
+    max_iterations: int = 5,
+    tolerance_gyro: float = DEFAULT_TOLERANCE_GYRO,
+    tolerance_acc: float = DEFAULT_TOLERANCE_ACC,
+    weights: tuple[float, float] = (1.0, 1.0),
+    initial: Preintegrated | None = None,
+) -> WindowBiases:
+    """The paper's per-window ground-truth biases (Eq. 10), all windows at once.
+
+    Each iteration pre-integrates every window at the current bias, then
+
+    1. gyroscope: ``Log(gamma_hat^-1 gamma_gt) = J_gamma_bg d_bg`` (3x3 solve);
+    2. accelerometer: ``[J_alpha_ba; J_beta_ba] d_ba = [alpha_gt - alpha_hat - J_alpha_bg d_bg;
+       beta_gt - beta_hat - J_beta_bg d_bg]`` by least squares (6x3, SVD);
+
+    and adds the updates. It stops when every window's update is below the tolerances or
+    after ``max_iterations`` re-integrations (Gauss-Newton on the exact scheme Jacobians;
+    usually 3). The residuals reported are those after the last update (to first order in it).
+
+    Args:
+        t: (N,) IMU sample times on the ground-truth clock [s].
+        acc: (N,3) measured specific force [m/s^2].
+        gyro: (N,3) measured angular rate [rad/s].
+        windows: Windows over these samples.
+        truth: Ground truth of the IMU frame at the sample times (``PoseTrack``), or deltas
+            already computed by ``vicon_deltas``.
+        gravity: Gravity magnitude [m/s^2] (used only with a ``PoseTrack``).
+        scheme: Pre-integration scheme, ``"midpoint"`` or ``"euler"``.
+        max_iterations: Upper bound on re-integrations (>= 1).
+        tolerance_gyro: Convergence threshold on the gyro bias update [rad/s].
+        tolerance_acc: Convergence threshold on the accelerometer bias update [m/s^2].
+        weights: Row weights ``(w_alpha, w_beta)`` of the accelerometer system.
+        initial: The pre-integration of these samples at zero bias with this scheme, if
+            already computed (saves the first re-integration).
+
+    Returns:
+        Per-window biases and quality fields; windows with non-finite inputs get NaN biases
+        and ``converged = False``.
+
+    Raises:
+        PreintegrationError: Bad shapes or times (from ``preintegrate``), mismatched truth, or
+            ``max_iterations < 1``.
+    """
+    if max_iterations < 1:
+        raise PreintegrationError(f"max_iterations must be >= 1, got {max_iterations}")
+    deltas = _as_deltas(truth, windows, gravity)
+    gamma_gt_R = quat_wxyz_to_matrix(
+        np.where(np.isfinite(deltas.gamma_wxyz), deltas.gamma_wxyz, 1.0)
+    )
+    n_windows = len(windows)
+    ba = np.zeros((n_windows, 3))
+    bg = np.zeros((n_windows, 3))
+    n_iter = np.full(n_windows, max_iterations, dtype=np.int64)
+    converged = np.zeros(n_windows, bool)
+    for iteration in range(1, max_iterations + 1):
+        if iteration == 1 and initial is not None:
+            if initial.scheme != scheme or len(initial) != n_windows:
+                raise PreintegrationError(
+                    f"initial pre-integration is {initial.scheme!r} over {len(initial)} "
+                    f"windows, but {scheme!r} over {n_windows} were asked for"
+                )
+            raw = initial
+        else:
+            raw = preintegrate(t, acc, gyro, windows, ba, bg, scheme=scheme)
+        finite = _finite_windows(raw, deltas)
+        pre = _sanitize_systems(raw, finite)
+        d_bg = _gyro_update(pre, gamma_gt_R)
+        A, rhs = _acc_system(pre, deltas, d_bg, weights)
+        d_ba, cond = _least_squares(A, rhs)
+        ba, bg = ba + d_ba, bg + d_bg
+        small = (np.abs(d_bg).max(axis=1) < tolerance_gyro) & (
+            np.abs(d_ba).max(axis=1) < tolerance_acc
+        )
+        newly = small & finite & ~converged
+        n_iter[newly] = iteration
+        converged |= newly
+        if converged[finite].all():
+            break
+    residual_alpha, residual_beta, residual_gamma = _residuals_after(pre, deltas, d_ba, d_bg)
+    converged &= finite
+    for arr in (ba, bg):
+        arr[~finite] = np.nan
+    for arr in (residual_alpha, residual_beta, residual_gamma, cond):
+        arr[~finite] = np.nan
+    return WindowBiases(
+        bias_acc=ba,
+        bias_gyro=bg,
+        residual_alpha=residual_alpha,
+        residual_beta=residual_beta,
+        residual_gamma=residual_gamma,
+        cond=cond,
+        n_iter=n_iter,
+        converged=converged,
+    )
+
+
+def _residuals_after(
+    pre: Preintegrated, deltas: GroundTruthDeltas, d_ba: np.ndarray, d_bg: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residual norms at ``b + d`` predicted to first order from the integration at ``b``."""
+
+    def apply(J: np.ndarray, d: np.ndarray) -> np.ndarray:
+        return np.einsum("kij,kj->ki", J, d)
+
+    alpha = pre.alpha + apply(pre.J_alpha_ba, d_ba) + apply(pre.J_alpha_bg, d_bg)
+    beta = pre.beta + apply(pre.J_beta_ba, d_ba) + apply(pre.J_beta_bg, d_bg)
+    R = pre.rotation @ so3_exp(apply(pre.J_gamma_bg, d_bg))
+    gamma_gt_R = quat_wxyz_to_matrix(deltas.gamma_wxyz)
+    r_gamma = rotation_log(np.swapaxes(R, 1, 2) @ gamma_gt_R)
+    return (
+        np.linalg.norm(deltas.alpha - alpha, axis=1),
+        np.linalg.norm(deltas.beta - beta, axis=1),
+        np.linalg.norm(r_gamma, axis=1),
+    )
+
+
+# --------------------------------------------------------------------------- denoising
+
+# Tukey biweight tuning constant (95 % efficiency for Gaussian residuals).
+_TUKEY_C = 4.685
+# Query rows per block of the kernel matrix (bounds memory for long sequences).
+_BLOCK = 512
+
+
+def _local_linear(
+    x: np.ndarray, y: np.ndarray, weights: np.ndarray, timescale_s: float
+) -> np.ndarray:
+    """Gaussian-kernel local linear regression of ``y`` (K,) at every ``x`` (K,)."""
+    fit = np.full(x.shape[0], np.nan)
+    for lo in range(0, x.shape[0], _BLOCK):
+        d = x[None, :] - x[lo : lo + _BLOCK, None]
+        g = np.exp(-0.5 * (d / timescale_s) ** 2) * weights[None, :]
+        s0, s1, s2 = g.sum(1), (g * d).sum(1), (g * d * d).sum(1)
+        t0, t1 = g @ y, (g * d) @ y
+        det = s0 * s2 - s1 * s1
+        # Fall back to the local mean where the design is (nearly) degenerate.
+        linear = det > 1e-9 * np.maximum(s0 * s2, 1e-300)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fit[lo : lo + _BLOCK] = np.where(linear, (s2 * t0 - s1 * t1) / det, t0 / s0)
+    return fit
+
+
+def _tukey_weights(residual: np.ndarray) -> np.ndarray:
+    scale = 1.4826 * np.median(np.abs(residual))
+    if not np.isfinite(scale) or scale <= 0:
+        return np.ones_like(residual)
+    u = residual / (_TUKEY_C * scale)
+    return np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+
+
+def denoise_biases(
+    t_mid: np.ndarray,
+    bias: np.ndarray,
+    valid: np.ndarray,
+    *,
+    timescale_s: float = DEFAULT_DENOISE_TIMESCALE_S,
+    robust_iterations: int = 3,
+) -> np.ndarray:
+    """A smooth bias track from noisy per-window estimates.
+
+    Robust local linear regression (LOESS-like) with a Gaussian kernel of standard deviation
+    ``timescale_s``: invalid or non-finite windows are left out of the fit (they still get an
+    estimate from their neighbours), and ``robust_iterations`` Tukey-biweight passes
+    down-weight outlier windows. Each axis is smoothed on its own. The bias is a slow random
+    walk while the per-window labels carry Vicon-noise of a few 1e-3 rad/s and 1e-2 m/s^2
+    (docs/GROUNDTRUTH.md), so tens of seconds average that noise down by about ten.
+
+    Args:
+        t_mid: (K,) window mid times [s].
+        bias: (K,3) per-window biases.
+        valid: (K,) windows usable for the fit.
+        timescale_s: Kernel standard deviation [s] (> 0).
+        robust_iterations: Re-weighting passes after the first fit (0 = plain kernel fit).
+
+    Returns:
+        (K,3) denoised bias at every window (all NaN when no window is usable).
+
+    Raises:
+        PreintegrationError: Mismatched shapes or a non-positive timescale.
+    """
+    t_mid = np.asarray(t_mid, float)
+    bias = np.asarray(bias, float)
+    valid = np.asarray(valid, bool)
+    if bias.shape != (t_mid.shape[0], 3) or valid.shape != t_mid.shape:
+        raise PreintegrationError(
+            f"denoise_biases needs t_mid (K,), bias (K,3), valid (K,); got {t_mid.shape}, "
+            f"{bias.shape}, {valid.shape}"
+        )
+    if not timescale_s > 0:
+        raise PreintegrationError(f"timescale_s must be > 0 seconds, got {timescale_s}")
+    out = np.full(bias.shape, np.nan)
+    for axis in range(3):
+        y = bias[:, axis]
+        use = valid & np.isfinite(y) & np.isfinite(t_mid)
+        if not use.any():
+            continue
+        y_fit = np.where(use, y, 0.0)
+        weights = use.astype(float)
+        fit = _local_linear(t_mid, y_fit, weights, timescale_s)
+        for _ in range(robust_iterations):
+            weights = np.zeros_like(weights)
+            weights[use] = _tukey_weights(y[use] - fit[use])
+            fit = _local_linear(t_mid, y_fit, weights, timescale_s)
+        out[:, axis] = fit
+    return out

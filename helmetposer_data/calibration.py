@@ -1,0 +1,604 @@
+"""Calibration of an IMU to the Vicon helmet frame: time offset, rotation (Eq. 1), lever arm.
+
+:func:`calibrate` estimates, from one recording with enough head rotation:
+
+1. The time offset between the IMU stamps and the Vicon stamps (same sign as the IMU clock in
+   docs/ARCHITECTURE.md: Vicon time = IMU stamp - ``time_offset_s``): the normalised
+   cross-correlation of the angular-rate norms ``|gyro|`` and ``|omega_H|`` (rotation
+   invariant) on a 1 ms grid with a parabolic peak, then refined continuously by minimising
+   the residual of the rate alignment below (Brent's method on the Procrustes residual).
+2. The rotation ``R_HI`` by the paper's Eq. 1, the orthogonal Procrustes problem
+   ``argmin_R sum_i ||R A_i - B_i||^2`` solved by SVD with the det = +1 fix, where the sets are
+   angular-rate vectors: ``A_i = omega_H`` (Vicon body rate at the aligned time) and
+   ``B_i = gyro_i - b_g`` (IMU frame), both centred, which estimates the constant gyro bias
+   ``b_g`` jointly. This is the small-interval limit of the hand-eye formulation on relative
+   rotations (their logarithms are ``omega dt``) and needs no integration. ``R = R_IH``;
+   the result is stored as ``R_HI = R^T``.
+3. The lever arm ``p_HI`` and a constant accelerometer bias by linear least squares on the
+   specific force ``R_HI f_I = R_WH^T (a_WH - g_W) + (alpha_H x + omega_H x omega_H x) p_HI
+   + R_HI b_a``, with the Vicon-derived (smoothed) ``a_WH``, ``omega_H``, ``alpha_H`` and the
+   accelerometer low-passed by the same zero-phase filter.
+
+The IMU rates and specific forces are low-passed with the Vicon smoothing filter
+(:func:`helmetposer_data.interpolation.lowpass`) so that both sides have the same spectrum.
+Weak motion (too little rotation, rotation about one axis only, an unobservable lever arm)
+raises :class:`CalibrationError`; pass a known calibration instead
+(``Calibration.from_known(R_HI, p_HI, time_offset_s)``) where the pipeline accepts
+``calibration=``.
+
+Example:
+    >>> cal = Calibration.identity()
+    >>> cal.R_HI.tolist() == np.eye(3).tolist(), cal.time_offset_s
+    (True, 0.0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from helmetposer_data.interpolation import (
+    DEFAULT_MAX_GAP_S,
+    DEFAULT_SMOOTHING_HZ,
+    Smoothing,
+    ViconSpline,
+    fit_vicon,
+    quat_to_matrix,
+    smoothing_cutoffs,
+    smoothing_spline,
+)
+from helmetposer_data.registry import DEFAULT_GRAVITY
+
+__all__ = [
+    "MAX_LEVER_ARM_STD_M",
+    "MAX_ROTATION_STD_RAD",
+    "MIN_CORRELATION",
+    "MIN_EXCITATION_RATIO",
+    "MIN_RATE_RMS",
+    "Calibration",
+    "CalibrationError",
+    "calibrate",
+    "procrustes_rotation",
+]
+
+#: Below this RMS of the (centred) Vicon body rate [rad/s] the motion is too weak.
+MIN_RATE_RMS = 0.05
+#: Below this ratio of the second to the first singular value of the Procrustes
+#: cross-covariance, the rotation is about one axis only and R is not determined.
+MIN_EXCITATION_RATIO = 0.02
+#: Above this estimated 1-sigma rotation uncertainty [rad] the calibration is rejected.
+MAX_ROTATION_STD_RAD = float(np.deg2rad(0.5))
+#: Above this estimated 1-sigma lever-arm uncertainty [m] the lever arm is rejected.
+MAX_LEVER_ARM_STD_M = 0.02
+#: Below this peak correlation of the rate norms, IMU and Vicon do not match.
+MIN_CORRELATION = 0.5
+#: Gauss-Newton iterations of the time-offset refinement at most, and its tolerance [s].
+MAX_OFFSET_ITERATIONS = 8
+OFFSET_TOLERANCE_S = 1e-6
+#: Samples used at most by the time-offset refinement, and by the lever-arm fit (strided).
+MAX_SEARCH_SAMPLES = 10_000
+MAX_LEVER_ARM_SAMPLES = 20_000
+#: Rates below this [rad/s] are left out of the angle residual (direction undefined).
+MIN_RATE_FOR_ANGLE = 0.5
+#: Contiguous IMU runs are split where consecutive stamps are further apart than this
+#: multiple of the median period.
+IMU_GAP_FACTOR = 5.0
+
+_PASS_KNOWN = (
+    "pass a known calibration instead, e.g. calibration=Calibration.from_known(R_HI, p_HI, "
+    "time_offset_s) (or Calibration.identity())"
+)
+
+
+class CalibrationError(ValueError):
+    """The IMU cannot be calibrated against the Vicon helmet from this recording."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """IMU-to-helmet calibration.
+
+    Attributes:
+        R_HI: (3,3) rotation IMU -> helmet.
+        p_HI: (3,) IMU origin in the helmet frame [m] (zeros when not estimated).
+        time_offset_s: Vicon time = IMU stamp - ``time_offset_s`` [s].
+        rotation_residual_rad: RMS angle between calibrated gyro rates and Vicon body rates
+            over samples faster than ``MIN_RATE_FOR_ANGLE`` [rad] (noise dominated).
+        quality: Fraction of the angular-rate variance explained by the calibrated Vicon rate
+            (1 - residual / variance, clipped to [0, 1]); above 0.99 on a good recording.
+        n_samples: IMU samples used.
+        method: How it was obtained.
+        bias_gyro: (3,) constant gyro bias estimated jointly [rad/s].
+        bias_acc: (3,) constant accelerometer bias estimated jointly [m/s^2].
+        rate_residual_rms: RMS per-axis residual of the rate alignment [rad/s].
+        acc_residual_rms: RMS per-axis residual of the specific-force fit [m/s^2].
+        rotation_std_rad: Estimated 1-sigma rotation uncertainty [rad].
+        lever_arm_std_m: Estimated 1-sigma lever-arm uncertainty (worst axis) [m].
+        time_offset_std_s: Estimated 1-sigma time-offset uncertainty [s].
+        correlation_peak: Peak correlation of the rate norms.
+        excitation_ratio: Second / first singular value of the Procrustes cross-covariance.
+        gravity: Gravity magnitude used [m/s^2].
+    """
+
+    R_HI: np.ndarray
+    p_HI: np.ndarray  # noqa: N815 (the frame convention of docs/ARCHITECTURE.md)
+    time_offset_s: float
+    rotation_residual_rad: float = float("nan")
+    quality: float = float("nan")
+    n_samples: int = 0
+    method: str = "given"
+    bias_gyro: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    bias_acc: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rate_residual_rms: float = float("nan")
+    acc_residual_rms: float = float("nan")
+    rotation_std_rad: float = float("nan")
+    lever_arm_std_m: float = float("nan")
+    time_offset_std_s: float = float("nan")
+    correlation_peak: float = float("nan")
+    excitation_ratio: float = float("nan")
+    gravity: float = DEFAULT_GRAVITY
+
+    @classmethod
+    def from_known(
+        cls,
+        R_HI: np.ndarray,
+        p_HI: np.ndarray | None = None,
+        time_offset_s: float = 0.0,
+        *,
+        method: str = "given",
+    ) -> Calibration:
+        """A calibration given by the user (e.g. from a CAD model or an earlier recording).
+
+        Args:
+            R_HI: (3,3) rotation IMU -> helmet (orthonormal, det +1, to 1e-6).
+            p_HI: (3,) lever arm [m]; zeros when None.
+            time_offset_s: Vicon time = IMU stamp - ``time_offset_s``.
+            method: Label stored in ``method``.
+
+        Returns:
+            The :class:`Calibration`.
+
+        Raises:
+            CalibrationError: When R_HI is not a rotation or p_HI not a 3-vector.
+        """
+        R = np.asarray(R_HI, dtype=np.float64)
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+            raise CalibrationError(f"R_HI must be a finite 3x3 matrix, got shape {R.shape}")
+        if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0:
+            raise CalibrationError(
+                "R_HI is not a rotation matrix (R^T R != I or det < 0); orthonormalise it "
+                "(e.g. scipy Rotation.from_matrix(R).as_matrix())"
+            )
+        p = np.zeros(3) if p_HI is None else np.asarray(p_HI, dtype=np.float64).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise CalibrationError(f"p_HI must be a finite 3-vector, got {p_HI!r}")
+        if not np.isfinite(time_offset_s):
+            raise CalibrationError(f"time_offset_s must be finite, got {time_offset_s!r}")
+        return cls(R_HI=R.copy(), p_HI=p.copy(), time_offset_s=float(time_offset_s), method=method)
+
+    @classmethod
+    def identity(cls) -> Calibration:
+        """IMU frame = helmet frame, no lever arm, no time offset."""
+        return cls.from_known(np.eye(3), np.zeros(3), 0.0, method="identity")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python (JSON / HDF5 attribute friendly) representation."""
+        out: dict[str, Any] = {}
+        for key, value in asdict(self).items():
+            out[key] = value.tolist() if isinstance(value, np.ndarray) else value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Calibration:
+        """Inverse of :meth:`to_dict` (unknown keys are ignored).
+
+        Raises:
+            CalibrationError: When R_HI, p_HI or time_offset_s are missing or malformed.
+        """
+        missing = {"R_HI", "p_HI", "time_offset_s"} - set(data)
+        if missing:
+            raise CalibrationError(f"calibration dict lacks {sorted(missing)}")
+        base = cls.from_known(data["R_HI"], data["p_HI"], float(data["time_offset_s"]))
+        extra: dict[str, Any] = {}
+        for name in cls.__dataclass_fields__:
+            if name in data and name not in ("R_HI", "p_HI", "time_offset_s"):
+                value = data[name]
+                extra[name] = (
+                    np.asarray(value, dtype=np.float64) if name.startswith("bias") else value
+                )
+        return cls(R_HI=base.R_HI, p_HI=base.p_HI, time_offset_s=base.time_offset_s, **extra)
+
+
+def procrustes_rotation(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Paper Eq. 1: ``argmin_R sum_i ||R A_i - B_i||^2`` over rotations, by SVD.
+
+    ``M = sum_i B_i A_i^T = U S V^T`` and ``R = U diag(1, 1, det(U V^T)) V^T`` (the det fix
+    keeps a proper rotation when the data would prefer a reflection).
+
+    Args:
+        A: (N,3) vectors (or (N,3,3) matrices) in the source frame.
+        B: (N,3) vectors (or (N,3,3) matrices) in the target frame.
+
+    Returns:
+        ``(R, singular_values)``: the (3,3) rotation and the singular values of M.
+    """
+    A = np.asarray(A, dtype=np.float64)
+    B = np.asarray(B, dtype=np.float64)
+    M = np.einsum("n...i,n...j->ij", B, A)
+    U, S, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
+    return U @ D @ Vt, S
+
+
+@dataclass(frozen=True)
+class _ImuData:
+    topic: str
+    t: np.ndarray  # stamps of the usable samples
+    gyro: np.ndarray  # low-passed at the rotation cut-off
+    gyro_pos: np.ndarray  # low-passed at the position cut-off
+    acc: np.ndarray  # low-passed at the position cut-off
+    gyro_dot: np.ndarray  # time derivative of gyro_pos
+
+
+def calibrate(
+    imu: Any,
+    vicon: Any,
+    *,
+    gravity: float = DEFAULT_GRAVITY,
+    estimate_lever_arm: bool = True,
+    max_offset_s: float = 0.05,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    smoothing: Smoothing = DEFAULT_SMOOTHING_HZ,
+) -> Calibration:
+    """Estimate time offset, rotation ``R_HI`` (Eq. 1) and lever arm ``p_HI`` of one IMU.
+
+    Args:
+        imu: A :class:`helmetposer_data.bag.ImuSamples` or any object with ``t`` (N,),
+            ``gyro`` (N,3), ``acc`` (N,3) and optionally ``valid`` (N,) and ``topic``.
+        vicon: A :class:`helmetposer_data.bag.ViconPoses` or any object with ``t``, ``p``,
+            ``q_wxyz`` and optionally ``valid`` and ``topic``.
+        gravity: Gravity magnitude [m/s^2] (``g_W = (0, 0, -gravity)``).
+        estimate_lever_arm: Estimate ``p_HI`` (else zeros; the accelerometer bias is still
+            fitted).
+        max_offset_s: The time offset is searched in ``[-max_offset_s, max_offset_s]``.
+        max_gap_s: Vicon gaps longer than this are left out (see ``interpolate_vicon``).
+        smoothing: Half-gain frequency [Hz] of the zero-phase low-pass applied to the Vicon
+            data and, identically, to the IMU data: one value or ``(position_hz,
+            rotation_hz)``; the gyro is filtered like the Vicon rotations for the rate
+            alignment and like the positions (with the accelerometer) for the lever arm. None
+            for no smoothing.
+
+    Returns:
+        The :class:`Calibration`.
+
+    Raises:
+        CalibrationError: Too few samples, motion too weak for the rotation, time offset or
+            lever arm, or IMU and Vicon rates that do not correlate.
+        InterpolationError: When the Vicon data cannot be interpolated.
+    """
+    position_hz, rotation_hz = smoothing_cutoffs(smoothing)
+    data = _prepare_imu(imu, position_hz, rotation_hz)
+    vicon_topic = str(getattr(vicon, "topic", "<vicon>"))
+    where = f"IMU {data.topic} vs Vicon {vicon_topic}"
+    spline = fit_vicon(vicon, max_gap_s=max_gap_s, smoothing=smoothing)
+    keep = _usable_for_offsets(spline, data.t, max_offset_s)
+    if keep.sum() < 200:
+        raise CalibrationError(
+            f"{where}: only {int(keep.sum())} IMU samples overlap the Vicon data (need 200); "
+            f"check that both topics cover the same time span, or {_PASS_KNOWN}"
+        )
+    t, gyro = data.t[keep], data.gyro[keep]
+    coarse, peak = _coarse_offset(spline, t, gyro, max_offset_s, where)
+    offset, offset_std, rates = _refine_offset(
+        spline, t, gyro, coarse, rotation_hz, max_offset_s, where
+    )
+    R_HI, bias_gyro, rot = _rotation_from_rates(rates, gyro, rotation_hz, t, where)
+    # The lever-arm terms sit in the specific force, so its gyro is filtered like the positions.
+    sel = np.flatnonzero(keep)[:: _stride(t.size, MAX_LEVER_ARM_SAMPLES)]
+    track = spline.evaluate(data.t[sel] - offset)
+    omega_H = (data.gyro_pos[sel] - bias_gyro) @ R_HI.T
+    alpha_H = data.gyro_dot[sel] @ R_HI.T
+    p_HI, bias_acc, acc_rms, lever_std = _lever_arm(
+        track,
+        data.acc[sel],
+        omega_H,
+        alpha_H,
+        R_HI,
+        gravity,
+        estimate_lever_arm,
+        position_hz,
+        t,
+        where,
+    )
+    method = "xcorr+procrustes-rates" + ("+lever-arm-lsq" if estimate_lever_arm else "")
+    return Calibration(
+        R_HI=R_HI,
+        p_HI=p_HI,
+        time_offset_s=float(offset),
+        rotation_residual_rad=rot["angle_rms"],
+        quality=rot["quality"],
+        n_samples=int(t.size),
+        method=method,
+        bias_gyro=bias_gyro,
+        bias_acc=bias_acc,
+        rate_residual_rms=rot["rate_rms"],
+        acc_residual_rms=acc_rms,
+        rotation_std_rad=rot["std"],
+        lever_arm_std_m=lever_std,
+        time_offset_std_s=offset_std,
+        correlation_peak=peak,
+        excitation_ratio=rot["excitation"],
+        gravity=float(gravity),
+    )
+
+
+def _prepare_imu(imu: Any, position_hz: float | None, rotation_hz: float | None) -> _ImuData:
+    """Usable IMU samples (valid, finite), gyro and acc low-passed per contiguous run."""
+    topic = str(getattr(imu, "topic", "<imu>"))
+    t = np.asarray(imu.t, dtype=np.float64).reshape(-1)
+    gyro = np.asarray(imu.gyro, dtype=np.float64)
+    acc = np.asarray(imu.acc, dtype=np.float64)
+    if gyro.shape != (t.size, 3) or acc.shape != (t.size, 3):
+        raise CalibrationError(
+            f"IMU {topic}: shapes t {t.shape}, gyro {gyro.shape}, acc {acc.shape} do not match"
+        )
+    valid = getattr(imu, "valid", None)
+    valid = np.ones(t.size, bool) if valid is None else np.asarray(valid, dtype=bool)
+    ok = valid & np.isfinite(t) & np.all(np.isfinite(gyro), 1) & np.all(np.isfinite(acc), 1)
+    t, gyro, acc = t[ok], gyro[ok], acc[ok]
+    if t.size < 200:
+        raise CalibrationError(f"IMU {topic}: only {t.size} valid samples (need 200)")
+    if np.any(np.diff(t) <= 0):
+        raise CalibrationError(
+            f"IMU {topic}: stamps are not strictly increasing; sort and deduplicate them "
+            "(bag.read_imu does)"
+        )
+    value, derivative = _lowpass_runs(t, np.concatenate([gyro, acc], axis=1), position_hz)
+    gyro_rot = (
+        value[:, :3] if rotation_hz == position_hz else _lowpass_runs(t, gyro, rotation_hz)[0]
+    )
+    return _ImuData(topic, t, gyro_rot, value[:, :3], value[:, 3:], derivative[:, :3])
+
+
+def _lowpass_runs(
+    t: np.ndarray, y: np.ndarray, cutoff_hz: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-phase low-pass and its derivative at the stamps, per run between IMU dropouts."""
+    dt = np.diff(t)
+    breaks = np.flatnonzero(dt > IMU_GAP_FACTOR * np.median(dt)) + 1
+    value, derivative = y.copy(), np.zeros_like(y)
+    for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, t.size], strict=True):
+        if hi - lo >= 16:
+            spline = smoothing_spline(t[lo:hi], y[lo:hi], cutoff_hz)
+            value[lo:hi], derivative[lo:hi] = spline(t[lo:hi]), spline(t[lo:hi], 1)
+    return value, derivative
+
+
+def _usable_for_offsets(spline: ViconSpline, t: np.ndarray, max_offset_s: float) -> np.ndarray:
+    """IMU samples whose Vicon time is valid for every offset in the search range."""
+    keep = np.ones(t.shape, dtype=bool)
+    step = 0.5 * spline.period_s
+    for d in np.arange(-max_offset_s, max_offset_s + step, step):
+        keep &= spline.valid_at(t - min(d, max_offset_s))
+    return keep
+
+
+def _stride(n: int, limit: int = MAX_SEARCH_SAMPLES) -> int:
+    return max(1, int(np.ceil(n / limit)))
+
+
+def _coarse_offset(
+    spline: ViconSpline, t: np.ndarray, gyro: np.ndarray, max_offset_s: float, where: str
+) -> tuple[float, float]:
+    """Offset maximising the correlation of the rate norms (lags of one grid step + parabola).
+
+    Both norms live on one even grid (step: the IMU period), so a candidate offset of ``j``
+    steps is a shift of the Vicon array by ``j``: one Vicon evaluation for all candidates.
+    """
+    step = float(np.median(np.diff(t)))
+    lags = int(np.ceil(max_offset_s / step))
+    grid = np.arange(t[0], t[-1], step)
+    gyro_norm = np.interp(grid, t, np.linalg.norm(gyro, axis=1))
+    extended = np.arange(-lags, grid.size + lags) * step + t[0]
+    rate_norm = np.linalg.norm(spline.body_rate(extended), axis=1)
+    corr = np.full(2 * lags + 1, -1.0)
+    n = grid.size
+    for i, j in enumerate(range(-lags, lags + 1)):
+        # Vicon time = stamp - offset: offset j*step reads the Vicon array j samples earlier.
+        w = rate_norm[lags - j : lags - j + n]
+        ok = np.isfinite(w)
+        if ok.sum() < 100:
+            continue
+        g, w = gyro_norm[ok] - gyro_norm[ok].mean(), w[ok] - w[ok].mean()
+        corr[i] = np.dot(g, w) / np.sqrt(np.dot(g, g) * np.dot(w, w) + 1e-300)
+    k = int(np.argmax(corr))
+    peak = float(corr[k])
+    if peak < MIN_CORRELATION:
+        raise CalibrationError(
+            f"{where}: the angular-rate norms do not correlate (peak r={peak:.2f} < "
+            f"{MIN_CORRELATION}): wrong IMU/Vicon pairing, too little rotation, or a clock "
+            f"offset beyond max_offset_s={max_offset_s}; {_PASS_KNOWN}"
+        )
+    if k in (0, corr.size - 1):
+        raise CalibrationError(
+            f"{where}: the time offset lies at the search limit "
+            f"({(k - lags) * step * 1e3:+.1f} ms); raise max_offset_s"
+        )
+    y0, y1, y2 = corr[k - 1 : k + 2]
+    denom = y0 - 2 * y1 + y2
+    shift = 0.5 * (y0 - y2) / denom if denom < 0 else 0.0
+    return float((k - lags + shift) * step), peak
+
+
+def _centred_procrustes(rates: np.ndarray, gyro: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R_IH and gyro bias from Eq. 1 on centred rate vectors."""
+    R_IH, _ = procrustes_rotation(rates - rates.mean(axis=0), gyro - gyro.mean(axis=0))
+    return R_IH, gyro.mean(axis=0) - R_IH @ rates.mean(axis=0)
+
+
+def _refine_offset(
+    spline: ViconSpline,
+    t: np.ndarray,
+    gyro: np.ndarray,
+    coarse: float,
+    smoothing: float | None,
+    max_offset_s: float,
+    where: str,
+) -> tuple[float, float, np.ndarray]:
+    """Gauss-Newton on the offset of the rate alignment, rotation and bias re-solved each step.
+
+    Residual ``r_i(d) = R_HI (gyro_i - b) - omega_H(t_i - d)`` has ``dr/dd = alpha_H(t_i - d)``
+    (the body angular acceleration), so each step costs one Vicon evaluation.
+    """
+    s = _stride(t.size)
+    ts, gs = t[::s], gyro[::s]
+    offset = coarse
+    jac2 = rss = float("nan")
+    for _ in range(MAX_OFFSET_ITERATIONS):
+        track = spline.evaluate(ts - offset)
+        R_IH, bias = _centred_procrustes(track.omega_body, gs)
+        residual = (gs - bias) @ R_IH - track.omega_body
+        jacobian = track.alpha_body
+        jac2 = float(np.sum(jacobian * jacobian))
+        rss = float(np.sum(residual * residual))
+        delta = -float(np.sum(residual * jacobian)) / jac2
+        offset += delta
+        if abs(offset) > max_offset_s:
+            raise CalibrationError(
+                f"{where}: the time offset left the search range ({offset * 1e3:+.1f} ms); "
+                "raise max_offset_s"
+            )
+        if abs(delta) < OFFSET_TOLERANCE_S:
+            break
+    sigma2 = rss / max(1, 3 * ts.size - 7)
+    # Samples are correlated by the low-pass; count independent ones by the bandwidth.
+    inflation = _inflation(ts.size, ts, smoothing)
+    std = float(np.sqrt(sigma2 / jac2 * inflation))
+    return offset, std, spline.body_rate(t - offset)
+
+
+def _inflation(n_used: int, t: np.ndarray, smoothing: float | None) -> float:
+    """Variance inflation for ``n_used`` samples of noise low-passed to ``smoothing`` Hz.
+
+    Low-passed noise has about ``2 * bandwidth * duration`` independent values; least-squares
+    variances computed as if the ``n_used`` samples were independent are scaled up by the ratio.
+    """
+    duration = float(t[-1] - t[0])
+    rate = (t.size - 1) / duration
+    bandwidth = rate / 2 if smoothing is None else min(rate / 2, float(smoothing))
+    return max(1.0, n_used / max(1.0, 2.0 * bandwidth * duration))
+
+
+def _rotation_from_rates(
+    rates: np.ndarray,
+    gyro: np.ndarray,
+    smoothing: float | None,
+    t: np.ndarray,
+    where: str,
+) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Eq. 1 on centred rate vectors: R_IH, then R_HI, bias and quality figures."""
+    a = rates - rates.mean(axis=0)
+    rate_rms = float(np.sqrt(np.mean(np.sum(a * a, axis=1))))
+    if rate_rms < MIN_RATE_RMS:
+        raise CalibrationError(
+            f"{where}: too little rotation to calibrate (RMS Vicon body rate "
+            f"{rate_rms:.3f} rad/s < {MIN_RATE_RMS}); record head turns about all axes, or "
+            f"{_PASS_KNOWN}"
+        )
+    b = gyro - gyro.mean(axis=0)
+    R_IH, S = procrustes_rotation(a, b)
+    excitation = float(S[1] / S[0])
+    if excitation < MIN_EXCITATION_RATIO:
+        raise CalibrationError(
+            f"{where}: the rotation is about one axis only (Procrustes singular values "
+            f"{S[0]:.3g}, {S[1]:.3g}, {S[2]:.3g}; ratio {excitation:.4f} < "
+            f"{MIN_EXCITATION_RATIO}): R_HI is not determined; record head turns about "
+            f"several axes, or {_PASS_KNOWN}"
+        )
+    R_HI = R_IH.T
+    bias = gyro.mean(axis=0) - R_IH @ rates.mean(axis=0)
+    u = (gyro - bias) @ R_IH  # rows: R_HI (gyro - b), helmet frame
+    residual = u - rates
+    rss = float(np.sum(residual**2))
+    sigma2 = rss / max(1, 3 * t.size - 6)
+    info = np.einsum("ni,ni->", a, a) * np.eye(3) - np.einsum("ni,nj->ij", a, a)
+    inflation = _inflation(t.size, t, smoothing)
+    cov = np.linalg.inv(info) * sigma2 * inflation
+    std = float(np.sqrt(np.max(np.linalg.eigvalsh(cov))))
+    if std > MAX_ROTATION_STD_RAD:
+        raise CalibrationError(
+            f"{where}: the rotation is poorly determined (1-sigma {np.rad2deg(std):.2f} deg > "
+            f"{np.rad2deg(MAX_ROTATION_STD_RAD):.2f} deg); record more varied head motion, or "
+            f"{_PASS_KNOWN}"
+        )
+    fast = np.linalg.norm(rates, axis=1) > MIN_RATE_FOR_ANGLE
+    angle = float("nan")
+    if fast.sum() >= 10:
+        cos = np.einsum("ni,ni->n", u[fast], rates[fast]) / (
+            np.linalg.norm(u[fast], axis=1) * np.linalg.norm(rates[fast], axis=1)
+        )
+        angle = float(np.sqrt(np.mean(np.arccos(np.clip(cos, -1.0, 1.0)) ** 2)))
+    figures = {
+        "quality": float(np.clip(1.0 - rss / np.sum(a * a), 0.0, 1.0)),
+        "rate_rms": float(np.sqrt(rss / residual.size)),
+        "std": std,
+        "excitation": excitation,
+        "angle_rms": angle,
+    }
+    return R_HI, bias, figures
+
+
+def _skew_products(omega: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """(N,3,3) matrices ``[alpha]x + [omega]x^2`` (the lever-arm regressor)."""
+    n = omega.shape[0]
+    K = np.zeros((n, 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -alpha[:, 2], alpha[:, 1], -alpha[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = alpha[:, 2], -alpha[:, 1], alpha[:, 0]
+    K += np.einsum("ni,nj->nij", omega, omega) - np.einsum("ni,ni->n", omega, omega)[
+        :, None, None
+    ] * np.eye(3)
+    return K
+
+
+def _lever_arm(
+    track: Any,
+    acc: np.ndarray,
+    omega_H: np.ndarray,
+    alpha_H: np.ndarray,
+    R_HI: np.ndarray,
+    gravity: float,
+    estimate: bool,
+    smoothing: float | None,
+    t: np.ndarray,
+    where: str,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Least squares for (p_HI, R_HI b_a) from the specific force; p_HI = 0 when not estimated."""
+    R_WH = quat_to_matrix(track.q_wxyz)
+    g_W = np.array([0.0, 0.0, -gravity])
+    # y = R_HI f - R_WH^T (a_WH - g_W) = ([alpha]x + [omega]x^2) p + R_HI b_a
+    y = acc @ R_HI.T - np.einsum("nji,nj->ni", R_WH, track.a - g_W)
+    n = y.shape[0]
+    if estimate:
+        A = np.concatenate([_skew_products(omega_H, alpha_H), np.tile(np.eye(3), (n, 1, 1))], 2)
+    else:
+        A = np.tile(np.eye(3), (n, 1, 1))
+    A2, y2 = A.reshape(3 * n, -1), y.reshape(3 * n)
+    normal = A2.T @ A2
+    x = np.linalg.solve(normal, A2.T @ y2)
+    residual = y2 - A2 @ x
+    rms = float(np.sqrt(np.mean(residual**2)))
+    if not estimate:
+        return np.zeros(3), R_HI.T @ x, rms, float("nan")
+    sigma2 = float(residual @ residual) / max(1, 3 * n - 6)
+    inflation = _inflation(n, t, smoothing)
+    cov = np.linalg.inv(normal) * sigma2 * inflation
+    std = float(np.sqrt(np.max(np.diag(cov)[:3])))
+    if not std <= MAX_LEVER_ARM_STD_M:
+        raise CalibrationError(
+            f"{where}: the lever arm is poorly determined (1-sigma {std * 100:.1f} cm > "
+            f"{MAX_LEVER_ARM_STD_M * 100:.0f} cm): too little angular rate / acceleration; pass "
+            f"estimate_lever_arm=False (p_HI = 0), or {_PASS_KNOWN}"
+        )
+    return x[:3], R_HI.T @ x[3:], rms, std

@@ -1,0 +1,585 @@
+"""Vicon pose, velocity and angular rate at arbitrary (IMU) times, with gap flags.
+
+The Vicon stream gives the helmet pose ``p_WH``, ``q_WH_wxyz`` at about 50 Hz with
+millimetre / tenth-of-a-degree noise and occasional occlusions. This module turns it into
+a continuous, differentiable trajectory:
+
+- Positions and the (sign-continuous) quaternion components are low-passed per contiguous
+  segment with a zero-phase Butterworth filter (order 4, run forward and backward: magnitude
+  ``1 / (1 + (f / f_c)^8)``, flat pass band, half gain at ``f_c``), then interpolated with a
+  cubic spline. ``smoothing`` gives ``f_c`` in Hz, one value for both or a pair
+  ``(position_hz, rotation_hz)``; the default :data:`DEFAULT_SMOOTHING_HZ` was measured on the
+  synthetic twin (docs/CALIBRATION.md). ``smoothing=None`` gives the interpolating cubic spline.
+- Velocity and acceleration are the spline's derivatives. The unit quaternion is the
+  normalised spline value; the body angular rate and acceleration follow analytically from
+  the spline's derivatives (``omega_body = 2 vec(q* (x) q') / |q|^2``).
+- Vicon gaps longer than ``max_gap_s`` split the data into segments fitted separately, so a
+  gap never bends its neighbours; query times inside a gap or within one Vicon period of its
+  edges, and times outside the Vicon span, are flagged invalid (their values are NaN).
+
+Example:
+    >>> import numpy as np
+    >>> from types import SimpleNamespace
+    >>> t = np.arange(0.0, 2.0, 0.02)
+    >>> vicon = SimpleNamespace(t=t, p=np.c_[t, 0 * t, 0 * t],
+    ...                         q_wxyz=np.tile([1.0, 0, 0, 0], (t.size, 1)),
+    ...                         valid=np.ones(t.size, bool))
+    >>> track = interpolate_vicon(vicon, np.array([0.5, 1.0]))
+    >>> np.round(track.v[:, 0], 6).tolist()
+    [1.0, 1.0]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.signal import butter, filtfilt
+
+__all__ = [
+    "DEFAULT_MAX_GAP_S",
+    "DEFAULT_SMOOTHING_HZ",
+    "FILTER_ORDER",
+    "MIN_SEGMENT_SAMPLES",
+    "InterpolationError",
+    "PoseTrack",
+    "Smoothing",
+    "ViconSpline",
+    "fit_vicon",
+    "interpolate_vicon",
+    "lowpass",
+    "quat_to_matrix",
+    "smoothing_cutoffs",
+    "smoothing_spline",
+    "transform_track",
+]
+
+#: Default half-gain frequencies (position_hz, rotation_hz) of the low-pass applied to the
+#: Vicon data; chosen on the synthetic twin (docs/CALIBRATION.md: position, velocity,
+#: orientation and angular-rate error vs truth for walking, running and stairs).
+DEFAULT_SMOOTHING_HZ: tuple[float, float] = (8.0, 6.0)
+
+#: What ``smoothing`` accepts: one cut-off [Hz] for positions and rotations, a pair
+#: ``(position_hz, rotation_hz)`` (either may be None), or None for no smoothing.
+Smoothing = float | tuple[float | None, float | None] | None
+
+#: Order of the Butterworth low-pass run forward and backward by :func:`lowpass`.
+FILTER_ORDER = 4
+
+#: Consecutive valid Vicon samples further apart than this (s) bound a gap (an occlusion).
+DEFAULT_MAX_GAP_S = 0.1
+
+#: A contiguous Vicon segment needs at least this many samples to be fitted.
+MIN_SEGMENT_SAMPLES = 5
+
+
+class InterpolationError(ValueError):
+    """The Vicon data cannot be interpolated (too few samples, non-finite, unsorted)."""
+
+
+@dataclass(frozen=True)
+class PoseTrack:
+    """Ground-truth pose and its derivatives at query times.
+
+    For a helmet track (from :func:`interpolate_vicon`) the frame is ``H``; after
+    :func:`transform_track` it is the IMU frame ``I``. Entries where ``valid`` is False are NaN.
+
+    Attributes:
+        t: (N,) query times [s] on the Vicon clock.
+        p: (N,3) position of the body origin in the world frame [m].
+        q_wxyz: (N,4) unit quaternion body -> world, scalar first.
+        v: (N,3) velocity in the world frame [m/s].
+        omega_body: (N,3) angular rate in the body frame [rad/s].
+        valid: (N,) False outside the Vicon span, inside a gap or next to one.
+        gaps: (K,2) start/end times [s] of the Vicon gaps longer than ``max_gap_s``.
+        a: (N,3) acceleration in the world frame [m/s^2] (gravity not included), or None.
+        alpha_body: (N,3) angular acceleration in the body frame [rad/s^2], or None.
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    q_wxyz: np.ndarray
+    v: np.ndarray
+    omega_body: np.ndarray
+    valid: np.ndarray
+    gaps: np.ndarray
+    a: np.ndarray | None = None
+    alpha_body: np.ndarray | None = None
+
+    @property
+    def n_gaps(self) -> int:
+        """Number of Vicon gaps longer than ``max_gap_s``."""
+        return int(self.gaps.shape[0])
+
+    @property
+    def rotation_matrices(self) -> np.ndarray:
+        """(N,3,3) rotation matrices body -> world."""
+        return quat_to_matrix(self.q_wxyz)
+
+
+def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrices of (Hamilton, scalar-first) quaternions, normalised first.
+
+    Args:
+        q_wxyz: (..., 4) quaternions.
+
+    Returns:
+        (..., 3, 3) rotation matrices mapping body vectors to the world.
+    """
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """Scalar-first quaternions of rotation matrices (via scipy, scalar-last internally)."""
+    from scipy.spatial.transform import Rotation
+
+    q_xyzw = Rotation.from_matrix(R).as_quat()
+    return np.concatenate([q_xyzw[..., 3:], q_xyzw[..., :3]], axis=-1)
+
+
+def smoothing_cutoffs(smoothing: Smoothing) -> tuple[float | None, float | None]:
+    """``(position_hz, rotation_hz)`` from a ``smoothing`` argument.
+
+    Raises:
+        InterpolationError: On anything but None, a positive number or a pair of them.
+    """
+    pair = smoothing if isinstance(smoothing, (tuple, list)) else (smoothing, smoothing)
+    if len(pair) != 2:
+        raise InterpolationError(
+            f"smoothing={smoothing!r}: give one cut-off in Hz, a pair (position_hz, rotation_hz) "
+            "or None"
+        )
+    for value in pair:
+        if value is not None and not (isinstance(value, (int, float)) and value >= 0):
+            raise InterpolationError(
+                f"smoothing={smoothing!r}: cut-offs must be non-negative numbers (Hz) or None"
+            )
+    return tuple(None if not v else float(v) for v in pair)  # type: ignore[return-value]
+
+
+def lowpass(t: np.ndarray, y: np.ndarray, cutoff_hz: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-phase low-pass of samples: Butterworth forward-backward on an even grid.
+
+    The filter (order :data:`FILTER_ORDER`, run forward and backward) has the magnitude
+    response ``1 / (1 + (f / cutoff_hz)^(2 * FILTER_ORDER))``: zero phase, flat pass band, half
+    gain at ``cutoff_hz``. Samples that are not evenly spaced (jittered stamps, a dropped
+    sample) are first resampled onto an even grid with the interpolating cubic spline.
+
+    Args:
+        t: (n,) strictly increasing sample times [s], n >= 3.
+        y: (n,) or (n, m) samples.
+        cutoff_hz: Half-gain frequency [Hz]; None or 0 returns the samples unchanged.
+
+    Returns:
+        ``(t_out, y_out)``: the (possibly resampled) times and the filtered values.
+
+    Raises:
+        InterpolationError: On fewer than 3 samples or a negative cut-off.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if t.shape[0] < 3:
+        raise InterpolationError(f"low-pass filtering needs at least 3 samples, got {t.shape[0]}")
+    if cutoff_hz is None or cutoff_hz == 0:
+        return t, y
+    if not cutoff_hz > 0:
+        raise InterpolationError(f"smoothing cut-off must be positive (Hz), got {cutoff_hz}")
+    grid, y = _on_even_grid(t, y)
+    return grid, _filter_even(grid, y, cutoff_hz)
+
+
+def _on_even_grid(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The samples on an even grid from t[0] to t[-1] (unchanged when already even)."""
+    steps = max(1, round((t[-1] - t[0]) / float(np.median(np.diff(t)))))
+    grid = np.linspace(t[0], t[-1], steps + 1)
+    if grid.shape == t.shape and np.max(np.abs(grid - t)) <= 1e-9:
+        return t, y
+    return grid, CubicSpline(t, y)(grid)
+
+
+def _filter_even(grid: np.ndarray, y: np.ndarray, cutoff_hz: float | None) -> np.ndarray:
+    """Forward-backward Butterworth on evenly spaced samples (identity at or above Nyquist)."""
+    nyquist = 0.5 * (grid.shape[0] - 1) / (grid[-1] - grid[0])
+    if cutoff_hz is None or cutoff_hz == 0 or cutoff_hz >= nyquist:
+        return y
+    b, a = butter(FILTER_ORDER, cutoff_hz / nyquist)
+    return filtfilt(b, a, y, axis=0, padlen=min(3 * len(b), grid.shape[0] - 1))
+
+
+def smoothing_spline(t: np.ndarray, y: np.ndarray, cutoff_hz: float | None) -> CubicSpline:
+    """Natural cubic spline through the :func:`lowpass`-filtered samples.
+
+    Args:
+        t: (n,) strictly increasing sample times [s], n >= 3.
+        y: (n,) or (n, m) samples.
+        cutoff_hz: Half-gain frequency [Hz]; None or 0 gives the interpolating spline.
+
+    Returns:
+        A :class:`scipy.interpolate.CubicSpline` (call it with ``nu=1, 2`` for derivatives).
+
+    Raises:
+        InterpolationError: See :func:`lowpass`.
+    """
+    t_out, y_out = lowpass(t, y, cutoff_hz)
+    return CubicSpline(t_out, y_out)
+
+
+def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a (x) b`` of (N,4) scalar-first quaternions (broadcasting)."""
+    aw, av = a[:, :1], a[:, 1:]
+    bw, bv = b[:, :1], b[:, 1:]
+    w = aw * bw - np.sum(av * bv, axis=1, keepdims=True)
+    return np.concatenate([w, aw * bv + bw * av + _cross(av, bv)], axis=1)
+
+
+def _continuous_sign(q_wxyz: np.ndarray) -> np.ndarray:
+    """Flip quaternion signs so that consecutive samples lie in the same hemisphere."""
+    flips = np.einsum("ij,ij->i", q_wxyz[1:], q_wxyz[:-1]) < 0
+    sign = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)])
+    return q_wxyz * sign[:, None]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N,3) arrays (faster than np.cross for this shape)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _conj_product_vec(q: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Vector part of ``conj(q) (x) d`` for (N,4) scalar-first quaternions."""
+    return q[:, :1] * d[:, 1:] - d[:, :1] * q[:, 1:] - _cross(q[:, 1:], d[:, 1:])
+
+
+@dataclass(frozen=True)
+class _Segment:
+    t0: float
+    t1: float
+    spline: CubicSpline  # columns: p (3), q_wxyz (4)
+
+
+class ViconSpline:
+    """A fitted Vicon trajectory, evaluated at any times with :meth:`evaluate`.
+
+    Build it with :func:`fit_vicon`; :func:`interpolate_vicon` is fit + evaluate in one call.
+    Fitting once and evaluating many times is what the calibration's time-offset search does.
+
+    Attributes:
+        gaps: (K,2) start/end times of the gaps longer than ``max_gap_s``.
+        period_s: Nominal Vicon sample period (median spacing of valid samples).
+        margin_s: Query times closer than this to a gap edge are invalid.
+        smoothing: The cut-offs used ``(position_hz, rotation_hz)`` (None: interpolating).
+        span: (t_first, t_last) of the valid Vicon samples.
+    """
+
+    def __init__(
+        self,
+        segments: list[_Segment],
+        gaps: np.ndarray,
+        period_s: float,
+        margin_s: float,
+        smoothing: tuple[float | None, float | None],
+        span: tuple[float, float],
+    ) -> None:
+        self._segments = segments
+        self._starts = np.array([s.t0 for s in segments])
+        self._ends = np.array([s.t1 for s in segments])
+        self.gaps = gaps
+        self.period_s = period_s
+        self.margin_s = margin_s
+        self.smoothing = smoothing
+        self.span = span
+
+    def valid_at(self, t_query: np.ndarray) -> np.ndarray:
+        """Which query times can be evaluated (inside a fitted segment, away from gaps).
+
+        Args:
+            t_query: (N,) times [s] on the Vicon clock.
+
+        Returns:
+            (N,) bool.
+        """
+        t_query = np.asarray(t_query, dtype=np.float64)
+        return self._segment_index(t_query) >= 0
+
+    def evaluate(self, t_query: np.ndarray) -> PoseTrack:
+        """Pose, velocity, acceleration and body rates at the query times.
+
+        Args:
+            t_query: (N,) times [s] on the Vicon clock, any order.
+
+        Returns:
+            The :class:`PoseTrack` (frame ``H``); invalid entries are NaN.
+
+        Raises:
+            InterpolationError: On non-finite query times.
+        """
+        t_query = np.asarray(t_query, dtype=np.float64).reshape(-1)
+        if not np.all(np.isfinite(t_query)):
+            raise InterpolationError(
+                f"{int(np.sum(~np.isfinite(t_query)))} query times are not finite; "
+                "pass finite times on the Vicon clock"
+            )
+        n = t_query.shape[0]
+        value = np.full((n, 7), np.nan)
+        first = np.full((n, 7), np.nan)
+        second = np.full((n, 7), np.nan)
+        index = self._segment_index(t_query)
+        for k in np.unique(index[index >= 0]):
+            sel = index == k
+            spline = self._segments[k].spline
+            value[sel] = spline(t_query[sel])
+            first[sel] = spline(t_query[sel], 1)
+            second[sel] = spline(t_query[sel], 2)
+        return _track_from_spline(t_query, value, first, second, index >= 0, self.gaps)
+
+    def body_rate(self, t_query: np.ndarray) -> np.ndarray:
+        """Body angular rate only (cheaper than :meth:`evaluate`; for repeated searches).
+
+        Args:
+            t_query: (N,) times [s] on the Vicon clock, any order (finite).
+
+        Returns:
+            (N,3) ``omega_body`` [rad/s], NaN where not valid.
+        """
+        t_query = np.asarray(t_query, dtype=np.float64).reshape(-1)
+        omega = np.full((t_query.shape[0], 3), np.nan)
+        index = self._segment_index(t_query)
+        for k in np.unique(index[index >= 0]):
+            sel = index == k
+            spline = self._segments[k].spline
+            q = spline(t_query[sel])[:, 3:]
+            dq = spline(t_query[sel], 1)[:, 3:]
+            omega[sel] = 2.0 * _conj_product_vec(q, dq) / np.einsum("ij,ij->i", q, q)[:, None]
+        return omega
+
+    def _segment_index(self, t_query: np.ndarray) -> np.ndarray:
+        """Index of the segment that may evaluate each query time, -1 where none may."""
+        k = np.searchsorted(self._starts, t_query, side="right") - 1
+        k_safe = np.clip(k, 0, None)
+        inside = (k >= 0) & (t_query >= self._starts[k_safe]) & (t_query <= self._ends[k_safe])
+        near_gap = np.zeros(t_query.shape, dtype=bool)
+        for g0, g1 in self.gaps:
+            near_gap |= (t_query > g0 - self.margin_s) & (t_query < g1 + self.margin_s)
+        return np.where(inside & ~near_gap, k, -1)
+
+
+def _track_from_spline(
+    t: np.ndarray,
+    value: np.ndarray,
+    first: np.ndarray,
+    second: np.ndarray,
+    valid: np.ndarray,
+    gaps: np.ndarray,
+) -> PoseTrack:
+    """Pose and derivatives from the (p, q) spline value and its first two derivatives."""
+    q, dq, ddq = value[:, 3:], first[:, 3:], second[:, 3:]
+    norm2 = np.einsum("ij,ij->i", q, q)[:, None]
+    omega = 2.0 * _conj_product_vec(q, dq) / norm2
+    # d/dt [2 vec(q* dq) / |q|^2]; vec(dq* dq) vanishes.
+    alpha = 2.0 * _conj_product_vec(q, ddq) / norm2 - omega * (
+        2.0 * np.einsum("ij,ij->i", q, dq)[:, None] / norm2
+    )
+    return PoseTrack(
+        t=t,
+        p=value[:, :3],
+        q_wxyz=q / np.sqrt(norm2),
+        v=first[:, :3],
+        omega_body=omega,
+        valid=valid,
+        gaps=gaps,
+        a=second[:, :3],
+        alpha_body=alpha,
+    )
+
+
+def _topic(vicon: Any) -> str:
+    return str(getattr(vicon, "topic", "<vicon>"))
+
+
+def _checked_samples(vicon: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Valid Vicon samples (t, p, unit q) after the checks; raises with the cause."""
+    topic = _topic(vicon)
+    t = np.asarray(vicon.t, dtype=np.float64).reshape(-1)
+    p = np.asarray(vicon.p, dtype=np.float64)
+    q = np.asarray(vicon.q_wxyz, dtype=np.float64)
+    valid = getattr(vicon, "valid", None)
+    valid = np.ones(t.shape, bool) if valid is None else np.asarray(valid, dtype=bool)
+    if p.shape != (t.size, 3) or q.shape != (t.size, 4) or valid.shape != t.shape:
+        raise InterpolationError(
+            f"Vicon topic {topic}: shapes t {t.shape}, p {p.shape}, q_wxyz {q.shape}, "
+            f"valid {valid.shape} do not match; expected (M,), (M,3), (M,4), (M,)"
+        )
+    if not np.all(np.isfinite(t)):
+        raise InterpolationError(
+            f"Vicon topic {topic}: {int(np.sum(~np.isfinite(t)))} stamps are not finite"
+        )
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise InterpolationError(
+            f"Vicon topic {topic}: stamps are not strictly increasing ({bad.size} times; first "
+            f"at index {i}, t={t[i]:.6f} after {t[i - 1]:.6f}); sort and deduplicate them "
+            "(bag.read_vicon does)"
+        )
+    nonfinite = valid & ~(np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1))
+    if np.any(nonfinite):
+        i = int(np.flatnonzero(nonfinite)[0])
+        raise InterpolationError(
+            f"Vicon topic {topic}: {int(nonfinite.sum())} samples marked valid hold NaN/inf "
+            f"(first at index {i}, t={t[i]:.6f}); set valid=False for them"
+        )
+    norm = np.linalg.norm(q, axis=1)
+    degenerate = valid & ~(norm > 0.5)
+    if np.any(degenerate):
+        i = int(np.flatnonzero(degenerate)[0])
+        raise InterpolationError(
+            f"Vicon topic {topic}: {int(degenerate.sum())} valid samples have a quaternion of "
+            f"norm far from 1 (first at index {i}, |q|={norm[i]:.3g}); set valid=False for them"
+        )
+    keep = valid
+    if keep.sum() < MIN_SEGMENT_SAMPLES:
+        raise InterpolationError(
+            f"Vicon topic {topic}: only {int(keep.sum())} valid samples of {t.size}; at least "
+            f"{MIN_SEGMENT_SAMPLES} are needed"
+        )
+    return t[keep], p[keep], q[keep] / norm[keep, None]
+
+
+def fit_vicon(
+    vicon: Any,
+    *,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    smoothing: Smoothing = DEFAULT_SMOOTHING_HZ,
+) -> ViconSpline:
+    """Fit the Vicon trajectory per contiguous segment.
+
+    Args:
+        vicon: A :class:`helmetposer_data.bag.ViconPoses` or any object with ``t`` (M,),
+            ``p`` (M,3), ``q_wxyz`` (M,4) and optionally ``valid`` (M,).
+        max_gap_s: Consecutive valid samples further apart than this bound a gap.
+        smoothing: Low-pass half-gain frequency [Hz], or ``(position_hz, rotation_hz)``;
+            None for the interpolating cubic spline.
+
+    Returns:
+        The fitted :class:`ViconSpline`.
+
+    Raises:
+        InterpolationError: Too few valid samples, non-finite values marked valid, unsorted
+            or duplicate stamps, or no segment with at least ``MIN_SEGMENT_SAMPLES`` samples.
+    """
+    cutoffs = smoothing_cutoffs(smoothing)
+    t, p, q = _checked_samples(vicon)
+    breaks = np.flatnonzero(np.diff(t) > max_gap_s)
+    gaps = np.stack([t[breaks], t[breaks + 1]], axis=1) if breaks.size else np.zeros((0, 2))
+    dt = np.diff(t)
+    period = float(np.median(dt[dt <= max_gap_s])) if np.any(dt <= max_gap_s) else max_gap_s
+    segments = []
+    for lo, hi in zip(np.r_[0, breaks + 1], np.r_[breaks + 1, t.size], strict=True):
+        if hi - lo < MIN_SEGMENT_SAMPLES:
+            continue
+        segments.append(_fit_segment(t[lo:hi], p[lo:hi], _continuous_sign(q[lo:hi]), cutoffs))
+    if not segments:
+        raise InterpolationError(
+            f"Vicon topic {_topic(vicon)}: no contiguous stretch of {MIN_SEGMENT_SAMPLES} or more "
+            f"samples without a gap > {max_gap_s} s ({len(gaps)} gaps); raise max_gap_s?"
+        )
+    return ViconSpline(segments, gaps, period, period, cutoffs, (float(t[0]), float(t[-1])))
+
+
+def _fit_segment(
+    t: np.ndarray, p: np.ndarray, q: np.ndarray, cutoffs: tuple[float | None, float | None]
+) -> _Segment:
+    """One spline over (p, q) of a contiguous segment, each low-passed with its own cut-off."""
+    grid, values = t, np.concatenate([p, q], axis=1)
+    if any(cutoffs):
+        grid, values = _on_even_grid(t, values)
+        values = np.concatenate(
+            [
+                _filter_even(grid, values[:, :3], cutoffs[0]),
+                _filter_even(grid, values[:, 3:], cutoffs[1]),
+            ],
+            axis=1,
+        )
+    return _Segment(float(t[0]), float(t[-1]), CubicSpline(grid, values))
+
+
+def interpolate_vicon(
+    vicon: Any,
+    t_query: np.ndarray,
+    *,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    smoothing: Smoothing = DEFAULT_SMOOTHING_HZ,
+) -> PoseTrack:
+    """Helmet pose, velocity, acceleration and body rates at the query times.
+
+    Args:
+        vicon: A :class:`helmetposer_data.bag.ViconPoses` or any object with ``t``, ``p``,
+            ``q_wxyz`` and optionally ``valid``.
+        t_query: (N,) query times [s] on the Vicon clock (e.g. IMU stamps - time offset).
+        max_gap_s: Consecutive valid Vicon samples further apart than this bound a gap; query
+            times inside it or within one Vicon period of its edges are invalid.
+        smoothing: Low-pass half-gain frequency [Hz] for positions and rotations, or a pair
+            ``(position_hz, rotation_hz)`` (default :data:`DEFAULT_SMOOTHING_HZ`); None for the
+            interpolating cubic spline.
+
+    Returns:
+        The :class:`PoseTrack` in the helmet frame, NaN where not valid.
+
+    Raises:
+        InterpolationError: See :func:`fit_vicon`; also non-finite query times.
+    """
+    return fit_vicon(vicon, max_gap_s=max_gap_s, smoothing=smoothing).evaluate(t_query)
+
+
+def transform_track(track: PoseTrack, R_HI: np.ndarray, p_HI: np.ndarray) -> PoseTrack:
+    """The track of the IMU frame rigidly attached to the helmet.
+
+    ``R_WI = R_WH R_HI``, ``p_WI = p_WH + R_WH p_HI``,
+    ``v_WI = v_WH + R_WH (omega_H x p_HI)``, ``omega_I = R_HI^T omega_H``,
+    ``a_WI = a_WH + R_WH (alpha_H x p_HI + omega_H x (omega_H x p_HI))``,
+    ``alpha_I = R_HI^T alpha_H``.
+
+    Args:
+        track: Helmet track (frame ``H``).
+        R_HI: (3,3) rotation IMU -> helmet.
+        p_HI: (3,) IMU origin in the helmet frame [m].
+
+    Returns:
+        The :class:`PoseTrack` of frame ``I`` (same times, validity and gaps).
+    """
+    R_HI = np.asarray(R_HI, dtype=np.float64)
+    p_HI = np.asarray(p_HI, dtype=np.float64).reshape(3)
+    R_WH = quat_to_matrix(track.q_wxyz)
+    omega, alpha = track.omega_body, track.alpha_body
+    lever_rate = np.cross(omega, p_HI)
+    p = track.p + R_WH @ p_HI
+    v = track.v + np.einsum("nij,nj->ni", R_WH, lever_rate)
+    a = None
+    if track.a is not None and alpha is not None:
+        lever_acc = np.cross(alpha, p_HI) + np.cross(omega, lever_rate)
+        a = track.a + np.einsum("nij,nj->ni", R_WH, lever_acc)
+    q = _quat_multiply(track.q_wxyz, _matrix_to_quat(R_HI)[None, :])
+    return replace(
+        track,
+        p=p,
+        q_wxyz=q,
+        v=v,
+        omega_body=omega @ R_HI,
+        a=a,
+        alpha_body=None if alpha is None else alpha @ R_HI,
+    )
