@@ -852,7 +852,7 @@ class _MirrorSource:
                 f"{url}: got an HTML page (Content-Type text/html) instead of {seq.filename}: "
                 f"{_describe_html(head)}. {self.advice(seq)}"
             )
-        total = self._announced_total(resp, offset)
+        total = self._announced_total(resp)
         if code == 206:
             start, _, _ = _parse_content_range(resp.headers.get("Content-Range"))
             if start != offset:
@@ -874,7 +874,7 @@ class _MirrorSource:
         self._write_body(resp, part, offset, total, seq, run)
 
     @staticmethod
-    def _announced_total(resp: requests.Response, offset: int) -> int | None:
+    def _announced_total(resp: requests.Response) -> int | None:
         if resp.status_code == 206:
             return _parse_content_range(resp.headers.get("Content-Range"))[2]
         if resp.headers.get("Content-Encoding", "identity").lower() not in ("identity", ""):

@@ -49,8 +49,10 @@ def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-@dataclass(frozen=True)
+@dataclass
 class LoggedRequest:
+    """One request, logged on arrival; ``status`` is set before the first byte is sent."""
+
     method: str
     path: str
     range: str | None
@@ -136,6 +138,8 @@ def _make_handler(mirror: FakeMirror) -> type[http.server.BaseHTTPRequestHandler
         def do_GET(self) -> None:
             name = self.path.lstrip("/")
             range_header = self.headers.get("Range")
+            self.entry = LoggedRequest("GET", name, range_header, 0)
+            mirror.log(self.entry)
             if name == "manifest.json":
                 self._manifest(range_header)
                 return
@@ -152,14 +156,13 @@ def _make_handler(mirror: FakeMirror) -> type[http.server.BaseHTTPRequestHandler
             data = json.dumps(mirror.manifest).encode()
             self._send(200, {"Content-Type": "application/json", "Content-Length": len(data)})
             self.wfile.write(data)
-            mirror.log(LoggedRequest("GET", "manifest.json", range_header, 200))
 
         def _simple(self, name: str, range_header: str | None, status: int, text: bytes) -> None:
             self._send(status, {"Content-Type": "text/plain", "Content-Length": len(text)})
             self.wfile.write(text)
-            mirror.log(LoggedRequest("GET", name, range_header, status))
 
         def _send(self, status: int, headers: dict[str, Any]) -> None:
+            self.entry.status = status
             self.send_response(status)
             for key, value in headers.items():
                 self.send_header(key, str(value))
@@ -174,17 +177,14 @@ def _make_handler(mirror: FakeMirror) -> type[http.server.BaseHTTPRequestHandler
                 ctype = "text/html; charset=utf-8" if how == "html" else "application/octet-stream"
                 self._send(200, {"Content-Type": ctype, "Content-Length": len(QUOTA_PAGE)})
                 self.wfile.write(QUOTA_PAGE)
-                mirror.log(LoggedRequest("GET", name, range_header, 200))
                 return
-            if how == "slow":  # logged on arrival (status 0): the client gives up first
-                mirror.log(LoggedRequest("GET", name, range_header, 0))
+            if how == "slow":  # status stays 0: the client gives up first
                 time.sleep(mirror.slow_s)
                 return
             start = 0
             match = re.fullmatch(r"bytes=(\d+)-", range_header or "")
             if how == "416" or (match and how != "ignore_range" and int(match[1]) >= size):
                 self._send(416, {"Content-Range": f"bytes */{size}", "Content-Length": 0})
-                mirror.log(LoggedRequest("GET", name, range_header, 416))
                 return
             headers: dict[str, Any] = {"Content-Type": "application/octet-stream"}
             if match and how != "ignore_range":
@@ -197,7 +197,6 @@ def _make_handler(mirror: FakeMirror) -> type[http.server.BaseHTTPRequestHandler
             payload = body[start:]
             headers["Content-Length"] = len(payload)
             self._send(status, headers)
-            mirror.log(LoggedRequest("GET", name, range_header, status))
             if how in ("drop", "stall"):
                 self.wfile.write(payload[: len(payload) // 2])
                 self.wfile.flush()

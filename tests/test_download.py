@@ -26,7 +26,6 @@ import requests
 from helmetposer_data import download as dl
 from helmetposer_data import registry
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 REPO = Path(__file__).resolve().parents[1]
 DriveEntry = namedtuple("DriveEntry", ("id", "path", "local_path"))
 
@@ -44,7 +43,7 @@ def _isolated(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
         dl,
         "HTTP_SETTINGS",
         dl.HttpSettings(
-            connect_timeout_s=2.0, read_timeout_s=0.4, retries=3, backoff_s=0.01, max_backoff_s=0.05
+            connect_timeout_s=5.0, read_timeout_s=1.0, retries=3, backoff_s=0.01, max_backoff_s=0.05
         ),
     )
 
@@ -248,7 +247,7 @@ def test_connection_dropped_mid_file_resumes_with_range(mirror, root):
 
 @pytest.mark.parametrize("behaviour", ["slow", "stall"])
 def test_timeouts_are_retried(mirror, root, behaviour):
-    mirror.slow_s = 1.2  # read timeout is 0.4 s
+    mirror.slow_s = 3.0  # read timeout is 1.0 s
     mirror.queue("A_w.bag", behaviour)
     result = only(fetch(root, mirror))
     assert result.status == "done", result.detail
@@ -686,11 +685,10 @@ def test_from_dir_must_exist(tmp_path, root):
         dl.download(root, ["A_w"], from_dir=tmp_path / "nope", progress=False)
 
 
-@pytest.mark.skipif(not (SHARED / "data" / "bags").is_dir(), reason="../shared/data/bags absent")
-def test_from_dir_imports_a_real_ros_bag_intact(tmp_path, root):
+def test_from_dir_imports_a_real_ros_bag_intact(tmp_path, root, shared_bags_dir):
     from rosbags.rosbag1 import Reader
 
-    original = SHARED / "data" / "bags" / "rosbagjs_example.bag"
+    original = shared_bags_dir / "rosbagjs_example.bag"
     src = tmp_path / "browser"
     src.mkdir()
     shutil.copyfile(original, src / "A-walk.bag")
