@@ -70,6 +70,8 @@ class ModelConfig:
         dim_feedforward: Transformer feed-forward size.
         transformer_dropout: Transformer dropout (attention, feed-forward, positional encoding).
         max_len: Longest history the positional encoding covers.
+        residual: Predict the change from the previous bias: output = previous bias + head
+            (off in the paper; makes persistence, ``b_k = b_{k-1}``, the starting point).
         causal_encoder: Mask the encoder self-attention and the decoder's cross-attention so the
             prediction for step ``k`` sees IMU windows ``<= k`` only (an online predictor). The
             decoder's self-attention is always causal.
@@ -88,6 +90,7 @@ class ModelConfig:
     dim_feedforward: int = 2048
     transformer_dropout: float = 0.1
     max_len: int = 1024
+    residual: bool = False
     causal_encoder: bool = True
 
     def __post_init__(self) -> None:
@@ -192,7 +195,8 @@ class LSTMBiasNet(nn.Module):
         _check_inputs(imu, prev_bias, self.config)
         steps = torch.cat([imu.flatten(2), prev_bias], dim=-1)
         hidden, new_state = self.lstm(steps, state)
-        return self.head(hidden), new_state
+        out = self.head(hidden)
+        return (prev_bias + out if self.config.residual else out), new_state
 
     def forward(self, imu: Tensor, prev_bias: Tensor) -> Tensor:
         """Predict ``(B, T, out_dim)`` starting from a zero state."""
@@ -256,7 +260,8 @@ class TransformerBiasNet(nn.Module):
             tgt_is_causal=True,
             memory_is_causal=self.config.causal_encoder,
         )
-        return self.head(out)
+        out = self.head(out)
+        return prev_bias + out if self.config.residual else out
 
     def forward(self, imu: Tensor, prev_bias: Tensor) -> Tensor:
         """Predict ``(B, T, out_dim)`` from ``imu (B, T, w, 6)`` and ``prev_bias (B, T, out_dim)``."""

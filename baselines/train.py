@@ -133,6 +133,7 @@ class TrainConfig:
         dim_feedforward: Transformer feed-forward width.
         dropout: Dropout (LSTM between layers; Transformer everywhere).
         causal_encoder: Transformer predicts from IMU windows up to the current step only.
+        residual: Networks predict the change from the previous bias (not in the paper).
         quick: ``--quick`` was given (already applied to the fields above).
     """
 
@@ -165,6 +166,7 @@ class TrainConfig:
     dim_feedforward: int = 2048
     dropout: float | None = None
     causal_encoder: bool = True
+    residual: bool = False
     quick: bool = False
 
     def resolved_history(self) -> int:
@@ -188,6 +190,7 @@ class TrainConfig:
             dim_feedforward=self.dim_feedforward,
             transformer_dropout=0.1 if dropout is None else dropout,
             max_len=max(1024, self.resolved_history()),
+            residual=self.residual,
             causal_encoder=self.causal_encoder,
         )
 
@@ -472,6 +475,7 @@ _ARCH_KEYS = (
     "num_decoder_layers",
     "dim_feedforward",
     "causal_encoder",
+    "residual",
 )
 
 
@@ -724,6 +728,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dropout (default: LSTM 0, Transformer 0.1)")
     p.add_argument("--non-causal-encoder", dest="causal_encoder", action="store_false",
                    help="let the Transformer attend to future IMU windows of the history")
+    p.add_argument("--residual", action="store_true",
+                   help="predict the change from the previous bias (not in the paper)")
     p.add_argument("--quick", action="store_true",
                    help="a small run: " + ", ".join(f"{k}={v}" for k, v in
                                                    QUICK_OVERRIDES.items()))

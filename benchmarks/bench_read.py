@@ -183,13 +183,19 @@ def read_rosbags_raw(path: Path) -> int:
     return n
 
 
-def best_of(func: Callable[[Path], Any], path: Path, repeats: int) -> tuple[float, Any]:
-    best, result = float("inf"), None
+def best_of_interleaved(
+    funcs: dict[str, Callable[[Path], Any]], path: Path, repeats: int
+) -> tuple[dict[str, float], dict[str, Any]]:
+    """Best time of each reader over ``repeats`` rounds; one round runs every reader once,
+    so a busy machine slows all of them alike."""
+    best = dict.fromkeys(funcs, float("inf"))
+    results: dict[str, Any] = {}
     for _ in range(repeats):
-        start = time.perf_counter()
-        result = func(path)
-        best = min(best, time.perf_counter() - start)
-    return best, result
+        for name, func in funcs.items():
+            start = time.perf_counter()
+            results[name] = func(path)
+            best[name] = min(best[name], time.perf_counter() - start)
+    return best, results
 
 
 def check_same(ours: dict[str, np.ndarray], naive: dict[str, np.ndarray]) -> None:
@@ -211,17 +217,22 @@ def main(argv: list[str] | None = None) -> int:
         for compression in args.compressions.split(","):
             path, source = make_bag(Path(tmp), args.duration, compression)
             size_mb = path.stat().st_size / 1e6
-            t_ours, ours = best_of(read_ours, path, args.repeats)
-            t_naive, naive = best_of(read_naive, path, args.repeats)
-            t_floor, _ = best_of(read_floor, path, args.repeats)
-            t_raw, _ = best_of(read_rosbags_raw, path, args.repeats)
-            check_same(ours, naive)
-            rows.append((compression, size_mb, t_ours, t_naive, t_floor, t_raw))
+            readers = {
+                "ours": read_ours,
+                "naive": read_naive,
+                "floor": read_floor,
+                "raw": read_rosbags_raw,
+            }
+            best, results = best_of_interleaved(readers, path, args.repeats)
+            check_same(results["ours"], results["naive"])
+            rows.append(
+                (compression, size_mb, best["ours"], best["naive"], best["floor"], best["raw"])
+            )
             print(f"{compression}: done ({size_mb:.1f} MB)", file=sys.stderr)
 
     lines = [
         f"Bag: {source}, {args.duration:g} s (2 IMU topics at 200 Hz + Vicon PoseStamped at "
-        f"50 Hz); best of {args.repeats}; Python {platform.python_version()}, "
+        f"50 Hz); best of {args.repeats} interleaved rounds; Python {platform.python_version()}, "
         f"{platform.machine()}.",
         "",
         "| chunks | bag MB | ours [s] | naive [s] | floor [s] | rosbags raw [s] "

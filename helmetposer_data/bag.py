@@ -4,14 +4,15 @@ The reader turns one topic (or all wanted topics in one pass) into plain arrays:
 stamps and record stamps in float64 seconds, acceleration in m/s^2, angular rate in rad/s,
 Vicon position and a unit quaternion in scalar-first order (``q_wxyz``).
 
-Fast path: ROS1 bags are parsed here (index records with ``np.frombuffer``, chunks
-decompressed once, message records located with vectorized offset arithmetic) and
-fixed-layout messages are decoded with numpy over the raw chunk buffers: there is no Python
-object per message. The layout of a message is compiled once per topic from the message
-definition the bag carries (so custom types such as ``vicon/Subject`` are fast too), and
-fields are found by name. Message types whose wanted fields lie behind a variable-length
-array, and big-endian CDR, take a general path through ``rosbags``' deserializer. ROS2
-bags (sqlite3 or mcap) are read through ``rosbags.rosbag2``.
+Fast path: ROS1 bags are parsed here: index records with ``np.frombuffer``, each chunk
+decompressed once (bz2/lz4 by a few threads), chunks without a wanted topic skipped,
+message records located with vectorized offset arithmetic. Fixed-layout messages are
+then decoded with numpy over the raw chunk buffers: no Python object per message. The
+layout of a type is compiled once from the message definition the bag carries (so custom
+types such as ``vicon/Subject`` are fast too) and fields are found by name. Types whose
+wanted fields lie behind a variable-length array, and big-endian or XCDR2 payloads, take
+a general path through ``rosbags``' deserializer. ROS2 bags (sqlite3 or mcap) are read
+through ``rosbags.rosbag2``; their CDR payloads get the same numpy decoding.
 
 Cleaning: messages are put in record order (like ``rosbags``), then sorted by header stamp;
 repeated header stamps are dropped (the first recorded one is kept); samples with NaN or
@@ -30,12 +31,15 @@ Example:
 from __future__ import annotations
 
 import bz2
+import itertools
 import os
 import struct
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any, BinaryIO, Literal
 
@@ -67,6 +71,7 @@ _MS2_NORM_RANGE = (0.75 * G_UNIT_MS2, 1.5 * G_UNIT_MS2)
 
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _BATCH_BYTES = 32 << 20  # decompressed chunk bytes decoded together
+_MAX_DECOMPRESS_THREADS = 4
 _ROS2_SUFFIXES = (".db3", ".mcap")
 _NS_PER_S = 1_000_000_000
 
@@ -314,7 +319,7 @@ def read_sequence(
 # --------------------------------------------------------------------------------------
 
 # A component is a leaf path plus an element index (non-zero only inside fixed arrays).
-Component = tuple[str, int]
+_Component = tuple[str, int]
 
 
 @dataclass(frozen=True)
@@ -323,8 +328,7 @@ class _Request:
 
     topic: str
     msgtype: str
-    kind: Literal["imu", "vicon"]
-    outputs: dict[str, list[Component]]
+    outputs: dict[str, list[_Component]]
 
 
 @dataclass
@@ -338,7 +342,7 @@ class _Decoded:
     decoders: set[str]
 
 
-_STAMP_OUTPUTS: dict[str, list[Component]] = {
+_STAMP_OUTPUTS: dict[str, list[_Component]] = {
     "sec": [("header.stamp.sec", 0)],
     "nsec": [("header.stamp.nanosec", 0)],
 }
@@ -360,7 +364,7 @@ def _imu_request(bag: _Bag, topic: str) -> _Request:
         if "orientation_covariance" in names:
             outputs["orientation_cov0"] = [("orientation_covariance", 0)]
     _require_stamp(bag, topic, msgtype, names)
-    return _Request(topic, msgtype, "imu", outputs)
+    return _Request(topic, msgtype, outputs)
 
 
 def _vicon_request(bag: _Bag, topic: str) -> _Request:
@@ -377,7 +381,7 @@ def _vicon_request(bag: _Bag, topic: str) -> _Request:
     outputs = dict(_STAMP_OUTPUTS)
     outputs["p"] = [(f"{position}.{axis}", 0) for axis in _XYZ]
     outputs["quat_xyzw"] = [(f"{orientation}.{axis}", 0) for axis in _XYZW]
-    return _Request(topic, msgtype, "vicon", outputs)
+    return _Request(topic, msgtype, outputs)
 
 
 def _find_struct(leaves: Sequence[_Leaf], wanted: Sequence[str], axes: Sequence[str]) -> str | None:
@@ -654,29 +658,37 @@ def _flatten(fielddefs: Mapping[str, Any], msgtype: str) -> list[_Leaf]:
     return leaves
 
 
-def _typestore_for(connections: Sequence[Any], msgtype: str, is_ros2: bool) -> Any:
-    """A typestore holding ``msgtype`` from the definitions embedded in the bag."""
+def _compile(connections: Sequence[Any], msgtype: str, is_ros2: bool) -> tuple[Any, tuple]:
+    """Typestore and flattened leaves of ``msgtype`` from the definition the bag embeds."""
     from rosbags.interfaces import MessageDefinitionFormat
+
+    for connection in connections:
+        msgdef = connection.msgdef
+        if msgdef.format != MessageDefinitionFormat.NONE and msgdef.data:
+            return _compile_definition(msgtype, msgdef.format.name, msgdef.data, is_ros2)
+    return _compile_definition(msgtype, "NONE", "", is_ros2)
+
+
+@lru_cache(maxsize=64)
+def _compile_definition(msgtype: str, fmt: str, data: str, is_ros2: bool) -> tuple[Any, tuple]:
+    """Cached: every bag of a dataset carries the same few definitions."""
     from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.EMPTY)
-    for connection in connections:
-        msgdef = connection.msgdef
-        if msgdef.format == MessageDefinitionFormat.MSG and msgdef.data:
-            store.register(get_types_from_msg(msgdef.data, connection.msgtype))
-            return store
-        if msgdef.format == MessageDefinitionFormat.IDL and msgdef.data:
-            sep = "=" * 80 + "\n"
-            if msgdef.data.startswith(f"{sep}IDL: "):
-                for part in msgdef.data.split(sep)[1:]:
-                    store.register(get_types_from_idl(part.split("\n", 1)[1]))
-            else:
-                store.register(get_types_from_idl(msgdef.data))
-            return store
-    fallback = get_typestore(Stores.LATEST if is_ros2 else Stores.ROS1_NOETIC)
-    if msgtype not in fallback.fielddefs:
-        raise KeyError(msgtype)
-    return fallback
+    if fmt == "MSG":
+        store.register(get_types_from_msg(data, msgtype))
+    elif fmt == "IDL":
+        sep = "=" * 80 + "\n"
+        if data.startswith(f"{sep}IDL: "):
+            for part in data.split(sep)[1:]:
+                store.register(get_types_from_idl(part.split("\n", 1)[1]))
+        else:
+            store.register(get_types_from_idl(data))
+    else:  # no definition in the bag: the standard ones of its ROS generation
+        store = get_typestore(Stores.LATEST if is_ros2 else Stores.ROS1_NOETIC)
+        if msgtype not in store.fielddefs:
+            raise KeyError(msgtype)
+    return store, tuple(_flatten(store.fielddefs, msgtype))
 
 
 # --------------------------------------------------------------------------------------
@@ -795,7 +807,7 @@ def _gather_output(
     buf: np.ndarray,
     positions: Mapping[str, Any],
     index: Mapping[str, int],
-    comps: Sequence[Component],
+    comps: Sequence[_Component],
 ) -> np.ndarray:
     """Gather one output: in one go when its components are adjacent in the wire format."""
     leaves = [layout.leaves[index[path]] for path, _ in comps]
@@ -819,7 +831,7 @@ def _gather_output(
 
 
 def _adjacent(
-    comps: Sequence[Component], leaves: Sequence[_Leaf], index: Mapping[str, int]
+    comps: Sequence[_Component], leaves: Sequence[_Leaf], index: Mapping[str, int]
 ) -> bool:
     """True when the components follow each other without gaps and share one dtype."""
     for (prev_path, prev_elem), (path, elem), prev_leaf, leaf in zip(
@@ -948,8 +960,7 @@ class _Bag:
             info = self.topics[topic]
             msgtype = info.msgtypes[0]
             try:
-                store = _typestore_for(info.connections, msgtype, self.is_ros2)
-                leaves = tuple(_flatten(store.fielddefs, msgtype))
+                store, leaves = _compile(info.connections, msgtype, self.is_ros2)
             except KeyError as err:
                 raise BagError(
                     f"{self.path}: topic {topic!r}: the bag carries no usable definition of "
@@ -964,15 +975,15 @@ class _Bag:
         return self._layouts[topic]
 
     def read(self, requests: Sequence[_Request]) -> list[_Decoded]:
-        """Decode all requests in one pass over the bag."""
-        by_topic: dict[str, _Accumulator] = {}
-        for request in requests:
-            if request.topic in by_topic:
-                raise BagError(f"{self.path}: topic {request.topic!r} requested twice")
-            by_topic[request.topic] = _Accumulator(self, request, self.layout(request.topic))
+        """Decode all requests in one pass over the bag (a topic may be asked for twice)."""
+        accumulators = [_Accumulator(self, r, self.layout(r.topic)) for r in requests]
+        by_topic: dict[str, list[_Accumulator]] = {}
+        for accumulator in accumulators:
+            by_topic.setdefault(accumulator.request.topic, []).append(accumulator)
         for topic, batch in self.batches(list(by_topic)):
-            by_topic[topic].add(batch)
-        return [by_topic[request.topic].finish() for request in requests]
+            for accumulator in by_topic[topic]:
+                accumulator.add(batch)
+        return [accumulator.finish() for accumulator in accumulators]
 
     def batches(self, topics: Sequence[str]) -> Iterator[tuple[str, _Batch]]:
         """Yield (topic, batch) for every message of ``topics``."""
@@ -1037,9 +1048,12 @@ class _Accumulator:
             return _Decoded(str(self.bag.path), self.request, np.zeros(0, np.int64), empty, set())
         record_ns = np.concatenate(self.record_ns)
         keys = [np.concatenate(k) for k in zip(*self.sort_keys, strict=True)]
+        values = {name: np.concatenate([p[name] for p in self.parts]) for name in names}
         order = np.lexsort((*reversed(keys), record_ns))
-        values = {name: np.concatenate([p[name] for p in self.parts])[order] for name in names}
-        return _Decoded(str(self.bag.path), self.request, record_ns[order], values, self.decoders)
+        if np.any(np.diff(order) != 1):  # usual case: the file is already in record order
+            values = {name: value[order] for name, value in values.items()}
+            record_ns = record_ns[order]
+        return _Decoded(str(self.bag.path), self.request, record_ns, values, self.decoders)
 
 
 def _all_plain_cdr_le(batch: _Batch) -> bool:
@@ -1058,6 +1072,11 @@ def _open_bag(path: str | os.PathLike[str]) -> Iterator[_Bag]:
     bag_path = Path(path).expanduser()
     if not bag_path.exists():
         raise BagError(f"{bag_path}: no such file or directory")
+    if bag_path.is_dir() and not (bag_path / "metadata.yaml").is_file():
+        raise BagError(
+            f"{bag_path}: a directory without metadata.yaml is not a ROS2 bag; pass a ROS1 "
+            ".bag file, a ROS2 bag directory, or its .db3/.mcap file"
+        )
     bag: _Bag
     try:
         if bag_path.is_dir() or bag_path.suffix in _ROS2_SUFFIXES:
@@ -1098,6 +1117,27 @@ class _Ros1Connection:
 class _Ros1ChunkInfo:
     pos: int
     counts: dict[int, int]
+
+
+@dataclass(frozen=True)
+class _RawChunk:
+    """A chunk record as read from the file, before decompression."""
+
+    info: _Ros1ChunkInfo
+    raw: bytes
+    compression: str
+    size: int
+    what: str
+    entries: dict[int, np.ndarray]
+
+
+def _decompress_threads() -> int:
+    """Threads for chunk decompression: a few, never more than the CPUs we may use."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(_MAX_DECOMPRESS_THREADS, cpus))
 
 
 def _normalize_msgtype(name: str) -> str:
@@ -1279,10 +1319,8 @@ class _Ros1Bag(_Bag):
 
     # ---- chunks ------------------------------------------------------------------------
 
-    def _read_chunk(
-        self, info: _Ros1ChunkInfo, wanted: set[int]
-    ) -> tuple[np.ndarray, dict[int, np.ndarray]]:
-        """Decompressed chunk bytes and the index entries of the wanted connections in it."""
+    def _read_chunk(self, info: _Ros1ChunkInfo, wanted: set[int]) -> _RawChunk:
+        """The chunk record as stored, and the index entries of the wanted connections."""
         what = f"the chunk at byte {info.pos}"
         if info.pos >= self.size:
             raise self._truncated(what)
@@ -1306,19 +1344,20 @@ class _Ros1Bag(_Bag):
                 entries[conn] = np.frombuffer(self._read_exact(data_len, idx_what), _INDEX_ENTRY)
             else:
                 self.file.seek(data_len, os.SEEK_CUR)
-        data = self._decompress(raw, compression, size, what)
-        return np.frombuffer(data, dtype=np.uint8), entries
+        return _RawChunk(info, raw, compression, size, what, entries)
 
-    def _decompress(self, raw: bytes, compression: str, size: int, what: str) -> bytes:
+    def _decompress(self, chunk: _RawChunk) -> np.ndarray:
+        """The chunk's records as a uint8 array (runs in worker threads: no file access)."""
+        compression, what = chunk.compression, chunk.what
         try:
             if compression == "none":
-                data = raw
+                data = chunk.raw
             elif compression == "bz2":
-                data = bz2.decompress(raw)
+                data = bz2.decompress(chunk.raw)
             elif compression == "lz4":
                 import lz4.frame
 
-                data = lz4.frame.decompress(raw)
+                data = lz4.frame.decompress(chunk.raw)
             else:
                 raise BagError(
                     f"{self.path}: {what} uses compression {compression!r}; only none, bz2 "
@@ -1328,9 +1367,37 @@ class _Ros1Bag(_Bag):
             raise
         except Exception as err:
             raise self._corrupt(what, f"{compression} data does not decompress: {err}") from None
-        if len(data) != size:
-            raise self._corrupt(what, f"{len(data)} bytes after decompression, header says {size}")
-        return data
+        if len(data) != chunk.size:
+            raise self._corrupt(
+                what, f"{len(data)} bytes after decompression, header says {chunk.size}"
+            )
+        return np.frombuffer(data, dtype=np.uint8)
+
+    def _decompressed(self, chunks: Iterator[_RawChunk]) -> Iterator[tuple[_RawChunk, np.ndarray]]:
+        """Chunks in file-index order with their decompressed data.
+
+        bz2 and lz4 release the GIL, so a few threads decompress while this thread reads
+        the next chunks from the file.
+        """
+        workers = _decompress_threads()
+        first = next(chunks, None)
+        if first is None:
+            return
+        if first.compression == "none" or workers < 2:
+            yield first, self._decompress(first)
+            for chunk in chunks:
+                yield chunk, self._decompress(chunk)
+            return
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            window: deque[tuple[_RawChunk, Future[np.ndarray]]] = deque()
+            for chunk in itertools.chain([first], chunks):
+                window.append((chunk, pool.submit(self._decompress, chunk)))
+                if len(window) > 2 * workers:
+                    done, future = window.popleft()
+                    yield done, future.result()
+            while window:
+                done, future = window.popleft()
+                yield done, future.result()
 
     def _message_spans(
         self, buf: np.ndarray, offsets: np.ndarray, what: str
@@ -1402,15 +1469,17 @@ class _Ros1Bag(_Bag):
         seq_base = dict.fromkeys(wanted, 0)
         pending: list[tuple[np.ndarray, dict[str, _Batch]]] = []
         pending_bytes = 0
-        for info in self.chunk_infos:
-            if wanted.isdisjoint(info.counts):
-                continue
-            buf, entries = self._read_chunk(info, wanted)
+        raw_chunks = (
+            self._read_chunk(info, wanted)
+            for info in self.chunk_infos
+            if not wanted.isdisjoint(info.counts)
+        )
+        for chunk, buf in self._decompressed(raw_chunks):
             batches = {}
             for topic in topics:
-                parts = [(c, e) for c, e in entries.items() if conn_topic[c] == topic]
+                parts = [(c, e) for c, e in chunk.entries.items() if conn_topic[c] == topic]
                 if parts:
-                    batches[topic] = self._chunk_batch(buf, parts, seq_base, info)
+                    batches[topic] = self._chunk_batch(buf, parts, seq_base, chunk.info)
             pending.append((buf, batches))
             pending_bytes += len(buf)
             # Decoding several chunks at once keeps the per-call numpy overhead small.

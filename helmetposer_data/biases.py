@@ -55,9 +55,10 @@ __all__ = [
 #: synthetic-twin measurements in docs/GROUNDTRUTH.md.
 DEFAULT_DENOISE_TIMESCALE_S = 10.0
 
-#: Convergence thresholds of the per-window solver: the last bias update must be below these.
-DEFAULT_TOLERANCE_GYRO = 1e-7  # rad/s
-DEFAULT_TOLERANCE_ACC = 1e-6  # m/s^2
+#: Convergence threshold of the per-window solver on the gyro bias update [rad/s]. The
+#: iteration converges quadratically (updates of about 2e-2, 1e-5, 5e-12 rad/s on the twin),
+#: so after an update below this the remaining error is below 1e-9 rad/s.
+DEFAULT_TOLERANCE_GYRO = 1e-4
 
 
 @dataclass(frozen=True)
@@ -245,7 +246,6 @@ def solve_window_biases(
     scheme: Scheme = "midpoint",
     max_iterations: int = 5,
     tolerance_gyro: float = DEFAULT_TOLERANCE_GYRO,
-    tolerance_acc: float = DEFAULT_TOLERANCE_ACC,
     weights: tuple[float, float] = (1.0, 1.0),
     initial: Preintegrated | None = None,
 ) -> WindowBiases:
@@ -257,9 +257,14 @@ def solve_window_biases(
     2. accelerometer: ``[J_alpha_ba; J_beta_ba] d_ba = [alpha_gt - alpha_hat - J_alpha_bg d_bg;
        beta_gt - beta_hat - J_beta_bg d_bg]`` by least squares (6x3, SVD);
 
-    and adds the updates. It stops when every window's update is below the tolerances or
-    after ``max_iterations`` re-integrations (Gauss-Newton on the exact scheme Jacobians;
-    usually 3). The residuals reported are those after the last update (to first order in it).
+    and adds the updates (Gauss-Newton on the exact Jacobians of the scheme). ``alpha`` and
+    ``beta`` are affine in ``b_a`` for a fixed ``b_g`` and ``gamma`` does not depend on ``b_a``,
+    so the accelerometer update is exact once the gyroscope update is negligible: a window has
+    converged after an iteration whose gyro update is below ``tolerance_gyro`` (what is left
+    is second order in that update). The loop stops when every finite window has converged
+    or after ``max_iterations`` integrations (two on the twin; the one at zero bias can be
+    passed in as ``initial``). The residuals reported are those after the last update (to
+    first order in it).
 
     Args:
         t: (N,) IMU sample times on the ground-truth clock [s].
@@ -272,7 +277,6 @@ def solve_window_biases(
         scheme: Pre-integration scheme, ``"midpoint"`` or ``"euler"``.
         max_iterations: Upper bound on re-integrations (>= 1).
         tolerance_gyro: Convergence threshold on the gyro bias update [rad/s].
-        tolerance_acc: Convergence threshold on the accelerometer bias update [m/s^2].
         weights: Row weights ``(w_alpha, w_beta)`` of the accelerometer system.
         initial: The pre-integration of these samples at zero bias with this scheme, if
             already computed (saves the first re-integration).
@@ -312,9 +316,7 @@ def solve_window_biases(
         A, rhs = _acc_system(pre, deltas, d_bg, weights)
         d_ba, cond = _least_squares(A, rhs)
         ba, bg = ba + d_ba, bg + d_bg
-        small = (np.abs(d_bg).max(axis=1) < tolerance_gyro) & (
-            np.abs(d_ba).max(axis=1) < tolerance_acc
-        )
+        small = np.abs(d_bg).max(axis=1) < tolerance_gyro
         newly = small & finite & ~converged
         n_iter[newly] = iteration
         converged |= newly
@@ -364,32 +366,69 @@ def _residuals_after(
 _TUKEY_C = 4.685
 # Query rows per block of the kernel matrix (bounds memory for long sequences).
 _BLOCK = 512
+# The Gaussian kernel is cut at this many timescales (weight < 4e-6).
+_KERNEL_CUT = 5.0
 
 
-def _local_linear(
-    x: np.ndarray, y: np.ndarray, weights: np.ndarray, timescale_s: float
-) -> np.ndarray:
-    """Gaussian-kernel local linear regression of ``y`` (K,) at every ``x`` (K,)."""
-    fit = np.full(x.shape[0], np.nan)
-    for lo in range(0, x.shape[0], _BLOCK):
-        d = x[None, :] - x[lo : lo + _BLOCK, None]
-        g = np.exp(-0.5 * (d / timescale_s) ** 2) * weights[None, :]
-        s0, s1, s2 = g.sum(1), (g * d).sum(1), (g * d * d).sum(1)
-        t0, t1 = g @ y, (g * d) @ y
-        det = s0 * s2 - s1 * s1
-        # Fall back to the local mean where the design is (nearly) degenerate.
-        linear = det > 1e-9 * np.maximum(s0 * s2, 1e-300)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            fit[lo : lo + _BLOCK] = np.where(linear, (s2 * t0 - s1 * t1) / det, t0 / s0)
-    return fit
+class _Kernel:
+    """Gaussian kernel weights between window times, stored as row blocks of a band."""
+
+    def __init__(self, x: np.ndarray, timescale_s: float) -> None:
+        self.x = x
+        ordered = bool(np.all(np.diff(x) >= 0))
+        self.blocks: list[tuple[slice, slice, np.ndarray]] = []
+        for lo in range(0, x.shape[0], _BLOCK):
+            rows = slice(lo, min(lo + _BLOCK, x.shape[0]))
+            if ordered:
+                first = int(np.searchsorted(x, x[rows.start] - _KERNEL_CUT * timescale_s))
+                last = int(
+                    np.searchsorted(x, x[rows.stop - 1] + _KERNEL_CUT * timescale_s, "right")
+                )
+                cols = slice(first, last)
+            else:
+                cols = slice(0, x.shape[0])
+            d = (x[None, cols] - x[rows, None]) / timescale_s
+            self.blocks.append((rows, cols, np.exp(-0.5 * d * d)))
+
+    def local_linear(self, y: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """Weighted local linear fits of the columns of ``y`` (K,C) at every ``x``.
+
+        ``weights`` (K,C) are per point and column (0 = left out).
+        """
+        fit = np.full(y.shape, np.nan)
+        for rows, cols, g in self.blocks:
+            # Offsets from the block's own centre keep the moment sums well conditioned.
+            x = self.x[cols] - self.x[rows].mean()
+            w = weights[cols]
+            wx, wy = w * x[:, None], w * y[cols]
+            # One product for all five moment sums (of every column).
+            moments = g @ np.concatenate([w, wx, wx * x[:, None], wy, wy * x[:, None]], axis=1)
+            s0, s1, s2, t0, t1 = np.split(moments, 5, axis=1)
+            xq = (self.x[rows] - self.x[rows].mean())[:, None]
+            # Moments about each query point: d = x_j - x_q.
+            m1 = s1 - xq * s0
+            m2 = s2 - 2 * xq * s1 + xq * xq * s0
+            u1 = t1 - xq * t0
+            det = s0 * m2 - m1 * m1
+            # Fall back to the local mean where the design is (nearly) degenerate.
+            linear = det > 1e-9 * np.maximum(s0 * m2, 1e-300)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                fit[rows] = np.where(linear, (m2 * t0 - m1 * u1) / det, t0 / s0)
+        return fit
 
 
-def _tukey_weights(residual: np.ndarray) -> np.ndarray:
-    scale = 1.4826 * np.median(np.abs(residual))
-    if not np.isfinite(scale) or scale <= 0:
-        return np.ones_like(residual)
-    u = residual / (_TUKEY_C * scale)
-    return np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+def _tukey_weights(residual: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """Biweight per column from the residuals of the points in use (others get 0)."""
+    weights = np.zeros_like(residual)
+    for c in range(residual.shape[1]):
+        r = residual[use[:, c], c]
+        scale = 1.4826 * np.median(np.abs(r)) if r.size else 0.0
+        if not np.isfinite(scale) or scale <= 0:
+            weights[use[:, c], c] = 1.0
+            continue
+        u = r / (_TUKEY_C * scale)
+        weights[use[:, c], c] = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+    return weights
 
 
 def denoise_biases(
@@ -411,13 +450,14 @@ def denoise_biases(
 
     Args:
         t_mid: (K,) window mid times [s].
-        bias: (K,3) per-window biases.
+        bias: (K,3) per-window biases (any number of columns works: (K,C)).
         valid: (K,) windows usable for the fit.
         timescale_s: Kernel standard deviation [s] (> 0).
         robust_iterations: Re-weighting passes after the first fit (0 = plain kernel fit).
 
     Returns:
-        (K,3) denoised bias at every window (all NaN when no window is usable).
+        (K,3) denoised bias at every window (a column is all NaN when none of its windows
+        is usable).
 
     Raises:
         PreintegrationError: Mismatched shapes or a non-positive timescale.
@@ -425,25 +465,22 @@ def denoise_biases(
     t_mid = np.asarray(t_mid, float)
     bias = np.asarray(bias, float)
     valid = np.asarray(valid, bool)
-    if bias.shape != (t_mid.shape[0], 3) or valid.shape != t_mid.shape:
+    if bias.ndim != 2 or bias.shape[0] != t_mid.shape[0] or valid.shape != t_mid.shape:
         raise PreintegrationError(
             f"denoise_biases needs t_mid (K,), bias (K,3), valid (K,); got {t_mid.shape}, "
             f"{bias.shape}, {valid.shape}"
         )
     if not timescale_s > 0:
         raise PreintegrationError(f"timescale_s must be > 0 seconds, got {timescale_s}")
-    out = np.full(bias.shape, np.nan)
-    for axis in range(3):
-        y = bias[:, axis]
-        use = valid & np.isfinite(y) & np.isfinite(t_mid)
-        if not use.any():
-            continue
-        y_fit = np.where(use, y, 0.0)
-        weights = use.astype(float)
-        fit = _local_linear(t_mid, y_fit, weights, timescale_s)
-        for _ in range(robust_iterations):
-            weights = np.zeros_like(weights)
-            weights[use] = _tukey_weights(y[use] - fit[use])
-            fit = _local_linear(t_mid, y_fit, weights, timescale_s)
-        out[:, axis] = fit
-    return out
+    use = valid[:, None] & np.isfinite(bias) & np.isfinite(t_mid)[:, None]
+    if not use.any():
+        return np.full(bias.shape, np.nan)
+    kernel = _Kernel(np.where(np.isfinite(t_mid), t_mid, 0.0), float(timescale_s))
+    y = np.where(use, bias, 0.0)
+    weights = use.astype(float)
+    fit = kernel.local_linear(y, weights)
+    for _ in range(robust_iterations):
+        weights = _tukey_weights(np.where(use, y - fit, 0.0), use)
+        fit = kernel.local_linear(y, weights)
+    fit[:, ~use.any(axis=0)] = np.nan
+    return fit

@@ -19,8 +19,8 @@ Safety rules:
 
 Example:
     >>> from helmetposer_data import convert_bag, open_sequence  # doctest: +SKIP
-    >>> path = convert_bag("my_walk.bag", "my_walk.h5",
-    ...                    imu_topics={"livox": "/my/imu"}, vicon_topic="/mocap/helmet")  # doctest: +SKIP
+    >>> topics = {"livox": "/my/imu"}
+    >>> path = convert_bag("walk.bag", "walk.h5", imu_topics=topics)  # doctest: +SKIP
     >>> open_sequence(path).imu("livox").bias_acc.shape  # doctest: +SKIP
     (598, 3)
 """
@@ -186,6 +186,7 @@ class PreparedImu:
         bias_acc_denoised: (K,3) denoised accelerometer bias track [m/s^2].
         bias_gyro_denoised: (K,3) denoised gyroscope bias track [rad/s].
         valid: (K,) window usable (no Vicon gap, solver converged, finite).
+        imu_valid: (N,) IMU sample usable (finite, not next to an IMU dropout).
         calibration: IMU-to-helmet calibration used.
         config: Ground-truth settings the file was built with.
         acc_unit_detected: Unit found in the bag (``"g"`` or ``"m/s^2"``).
@@ -211,6 +212,7 @@ class PreparedImu:
     bias_acc_denoised: np.ndarray
     bias_gyro_denoised: np.ndarray
     valid: np.ndarray
+    imu_valid: np.ndarray
     calibration: Any
     config: GroundTruthConfig
     acc_unit_detected: str
@@ -349,9 +351,12 @@ def cache_key(
 
 
 def _config_from_json(text: str) -> GroundTruthConfig:
+    """Settings stored in a file; keys this version does not know are dropped (the
+    fingerprint then differs, so the file counts as stale)."""  # noqa: D205, D209
     data = json.loads(text)
     names = {f.name for f in dataclasses.fields(GroundTruthConfig)}
-    return GroundTruthConfig(**{k: v for k, v in data.items() if k in names})
+    known = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in names}
+    return GroundTruthConfig(**known)
 
 
 def _rebuild_hint(path: Path, attrs: Mapping[str, Any]) -> str:
@@ -564,7 +569,7 @@ def _write_imu(group: h5py.Group, imu: Any, gt: GroundTruth) -> None:
     group.attrs["report_json"] = _dump(gt.report)
     group.attrs["config_json"] = _dump(gt.config.to_dict())
     _write_raw_imu(group, imu)
-    for name in ("t", "acc", "gyro"):
+    for name in ("t", "acc", "gyro", "imu_valid"):
         _write_array(group, name, getattr(gt, name))
     _write_dataclass(group.create_group("track"), gt.track)
     windows = group.create_group("windows")
@@ -572,8 +577,14 @@ def _write_imu(group: h5py.Group, imu: Any, gt: GroundTruth) -> None:
         _write_array(windows, name, getattr(gt.windows, name))
     _write_dataclass(windows.create_group("biases"), gt.biases)
     _write_dataclass(windows.create_group("preint"), gt.preint)
-    for name in ("alpha_gt", "beta_gt", "gamma_gt_wxyz", "bias_acc_denoised",
-                 "bias_gyro_denoised", "valid"):  # fmt: skip
+    for name in (
+        "alpha_gt",
+        "beta_gt",
+        "gamma_gt_wxyz",
+        "bias_acc_denoised",
+        "bias_gyro_denoised",
+        "valid",
+    ):
         _write_array(windows, name, getattr(gt, name))
     _write_dataclass(group.create_group("calibration"), gt.calibration)
     valid = np.asarray(gt.valid, dtype=bool)
@@ -629,11 +640,16 @@ def _root_attrs(source: _Source, sha: str) -> dict[str, Any]:
         "config_fingerprint": source.config.fingerprint(),
         "topics_json": source.topics_json,
         "calibration_digest": source.calibration_digest,
-        "cache_key": cache_key(sha, source.config, imu_topics=source.imu_topics,
-                               vicon_topic=source.vicon_topic, calibration=source.calibration),
+        "cache_key": cache_key(
+            sha,
+            source.config,
+            imu_topics=source.imu_topics,
+            vicon_topic=source.vicon_topic,
+            calibration=source.calibration,
+        ),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "build_id": uuid.uuid4().hex,
-    }  # fmt: skip
+    }
 
 
 def _compute(source: _Source) -> tuple[Any, dict[str, GroundTruth]]:
@@ -764,12 +780,24 @@ def convert_bag(
     topics = dict(DEFAULT_IMU_TOPICS if imu_topics is None else imu_topics)
     if not topics:
         raise CacheError(f"{bag}: no IMU topic given; pass imu_topics={{'name': '/topic'}}")
-    source = _Source(bag, sequence_id or _default_sequence_id(bag), topics, vicon_topic,
-                     config or GroundTruthConfig(), dict(calibration) if calibration else None)  # fmt: skip
+    source = _Source(
+        bag,
+        sequence_id or _default_sequence_id(bag),
+        topics,
+        vicon_topic,
+        config or GroundTruthConfig(),
+        dict(calibration) if calibration else None,
+    )
 
     def fresh() -> bool:
-        reason = stale_reason(out, bag_path=bag, config=source.config, imu_topics=topics,
-                              vicon_topic=vicon_topic, calibration=source.calibration or {})  # fmt: skip
+        reason = stale_reason(
+            out,
+            bag_path=bag,
+            config=source.config,
+            imu_topics=topics,
+            vicon_topic=vicon_topic,
+            calibration=source.calibration or {},
+        )
         if reason and out.exists():
             logger.info("rebuilding %s: %s", out, reason)
         return reason is None
@@ -852,6 +880,7 @@ def _read_imu(group: h5py.Group, name: str) -> PreparedImu:
         bias_acc_denoised=windows["bias_acc_denoised"][()],
         bias_gyro_denoised=windows["bias_gyro_denoised"][()],
         valid=windows["valid"][()].astype(bool),
+        imu_valid=group["imu_valid"][()].astype(bool),
         calibration=_read_dataclass(group["calibration"], Calibration),
         config=_config_from_json(group.attrs["config_json"]),
         acc_unit_detected=raw_imu.acc_unit_detected,
@@ -924,9 +953,13 @@ def open_sequence(
         vicon_raw = ViconRaw(vicon["t"][()], vicon["p"][()], vicon["q_wxyz"][()])
         vicon_valid = vicon["valid"][()].astype(bool)
     return PreparedSequence(
-        id=str(attrs["sequence_id"]), path=path, attrs=attrs, imus=imus, vicon=vicon_raw,
+        id=str(attrs["sequence_id"]),
+        path=path,
+        attrs=attrs,
+        imus=imus,
+        vicon=vicon_raw,
         vicon_valid=vicon_valid,
-    )  # fmt: skip
+    )
 
 
 def read_arrays(

@@ -38,6 +38,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from helmetposer_data.interpolation import (
     DEFAULT_MAX_GAP_S,
@@ -45,9 +46,9 @@ from helmetposer_data.interpolation import (
     Smoothing,
     ViconSpline,
     fit_vicon,
+    lowpass,
     quat_to_matrix,
     smoothing_cutoffs,
-    smoothing_spline,
 )
 from helmetposer_data.registry import DEFAULT_GRAVITY
 
@@ -290,6 +291,7 @@ def calibrate(
             f"check that both topics cover the same time span, or {_PASS_KNOWN}"
         )
     t, gyro = data.t[keep], data.gyro[keep]
+    _check_rotation_excitation(spline.body_rate(t[:: _stride(t.size)]), where)
     coarse, peak = _coarse_offset(spline, t, gyro, max_offset_s, where)
     offset, offset_std, rates = _refine_offset(
         spline, t, gyro, coarse, rotation_hz, max_offset_s, where
@@ -355,15 +357,14 @@ def _prepare_imu(imu: Any, position_hz: float | None, rotation_hz: float | None)
             f"IMU {topic}: stamps are not strictly increasing; sort and deduplicate them "
             "(bag.read_imu does)"
         )
-    value, derivative = _lowpass_runs(t, np.concatenate([gyro, acc], axis=1), position_hz)
-    gyro_rot = (
-        value[:, :3] if rotation_hz == position_hz else _lowpass_runs(t, gyro, rotation_hz)[0]
-    )
-    return _ImuData(topic, t, gyro_rot, value[:, :3], value[:, 3:], derivative[:, :3])
+    # columns: gyro and acc at the position cut-off (lever arm), gyro at the rotation cut-off
+    cutoffs = [position_hz] * 6 + [rotation_hz] * 3
+    value, derivative = _lowpass_runs(t, np.concatenate([gyro, acc, gyro], axis=1), cutoffs)
+    return _ImuData(topic, t, value[:, 6:], value[:, :3], value[:, 3:6], derivative[:, :3])
 
 
 def _lowpass_runs(
-    t: np.ndarray, y: np.ndarray, cutoff_hz: float | None
+    t: np.ndarray, y: np.ndarray, cutoffs: list[float | None]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Zero-phase low-pass and its derivative at the stamps, per run between IMU dropouts."""
     dt = np.diff(t)
@@ -371,7 +372,7 @@ def _lowpass_runs(
     value, derivative = y.copy(), np.zeros_like(y)
     for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, t.size], strict=True):
         if hi - lo >= 16:
-            spline = smoothing_spline(t[lo:hi], y[lo:hi], cutoff_hz)
+            spline = CubicSpline(*lowpass(t[lo:hi], y[lo:hi], cutoffs))
             value[lo:hi], derivative[lo:hi] = spline(t[lo:hi]), spline(t[lo:hi], 1)
     return value, derivative
 
@@ -491,6 +492,20 @@ def _inflation(n_used: int, t: np.ndarray, smoothing: float | None) -> float:
     return max(1.0, n_used / max(1.0, 2.0 * bandwidth * duration))
 
 
+def _check_rotation_excitation(rates: np.ndarray, where: str) -> float:
+    """RMS of the centred Vicon body rate; raises when the head hardly rotates."""
+    ok = np.all(np.isfinite(rates), axis=1)
+    centred = rates[ok] - rates[ok].mean(axis=0)
+    rate_rms = float(np.sqrt(np.mean(np.sum(centred * centred, axis=1))))
+    if not rate_rms >= MIN_RATE_RMS:
+        raise CalibrationError(
+            f"{where}: too little rotation to calibrate (RMS Vicon body rate "
+            f"{rate_rms:.3f} rad/s < {MIN_RATE_RMS}); record head turns about all axes, or "
+            f"{_PASS_KNOWN}"
+        )
+    return rate_rms
+
+
 def _rotation_from_rates(
     rates: np.ndarray,
     gyro: np.ndarray,
@@ -499,14 +514,8 @@ def _rotation_from_rates(
     where: str,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """Eq. 1 on centred rate vectors: R_IH, then R_HI, bias and quality figures."""
+    _check_rotation_excitation(rates, where)
     a = rates - rates.mean(axis=0)
-    rate_rms = float(np.sqrt(np.mean(np.sum(a * a, axis=1))))
-    if rate_rms < MIN_RATE_RMS:
-        raise CalibrationError(
-            f"{where}: too little rotation to calibrate (RMS Vicon body rate "
-            f"{rate_rms:.3f} rad/s < {MIN_RATE_RMS}); record head turns about all axes, or "
-            f"{_PASS_KNOWN}"
-        )
     b = gyro - gyro.mean(axis=0)
     R_IH, S = procrustes_rotation(a, b)
     excitation = float(S[1] / S[0])

@@ -75,7 +75,7 @@ class DatasetError(ValueError):
     """Bad dataset arguments, or a sequence that is not available (the message says how)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class NormalizationStats:
     """Per-channel statistics used to normalise inputs: ``(x - mean) / std``.
 
@@ -103,6 +103,14 @@ class NormalizationStats:
             if name.endswith("std"):
                 value = np.where(value < _MIN_STD, 1.0, value)
             object.__setattr__(self, name, value)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, NormalizationStats):
+            return NotImplemented
+        names = ("imu_mean", "imu_std", "bias_mean", "bias_std")
+        return all(np.array_equal(getattr(self, n), getattr(other, n)) for n in names)
+
+    __hash__ = None  # type: ignore[assignment]
 
     @classmethod
     def from_moments(cls, imu: Moments, bias: Moments, source: str = "") -> NormalizationStats:
@@ -151,9 +159,12 @@ class _SequenceArrays:
     imu: torch.Tensor  # (K, w, 6) float32, normalised when asked
     prev_bias: torch.Tensor  # (K, 6) float32, normalised when asked
     bias: torch.Tensor  # (K, 6) float32 physical
+    target: torch.Tensor  # (K, 6 or 3) float32 physical: the chosen target channels
+    window_index: torch.Tensor  # (K,) int64 0..K-1
     t: torch.Tensor  # (K,) float64 window end times
     valid: torch.Tensor  # (K,) bool
     window: dict[str, torch.Tensor] | None  # sample="window": full samples and GT terms
+    bounds: list[tuple[int, int]]  # sample="window": [start, stop + 1) sample range per window
 
 
 def _choice(value: str, allowed: Iterable[str], what: str) -> str:
@@ -281,8 +292,9 @@ class HelmetPoserDataset(Dataset):
         if len(self._index) == 0:
             warnings.warn(
                 f"HelmetPoserDataset: no {self.sample} sample of {self.history} valid windows "
-                f"in {self.sequence_ids}; use a shorter history", stacklevel=2
-            )  # fmt: skip
+                f"in {self.sequence_ids}; use a shorter history",
+                stacklevel=2,
+            )
 
     # ------------------------------------------------------------------ arguments
 
@@ -335,9 +347,10 @@ class HelmetPoserDataset(Dataset):
         return self._parse(registry.parse_imu, imu).name
 
     def _select(self, subjects: Any, motions: Any, sequences: Any) -> list[str]:
-        chosen = [s.id for s in self._parse(
-            lambda _: registry.select_sequences(subjects, motions, sequences), None
-        )]  # fmt: skip
+        try:
+            chosen = [s.id for s in registry.select_sequences(subjects, motions, sequences)]
+        except registry.RegistryError as exc:
+            raise DatasetError(str(exc)) from None
         if self.protocol is None:
             return chosen
         in_split = [s for s in self.protocol.sequences(self.split) if s in chosen]
@@ -361,9 +374,13 @@ class HelmetPoserDataset(Dataset):
 
     def _stale(self, seq_id: str) -> str | None:
         return stale_reason(
-            self._prepared_path(seq_id), bag_path=self._raw_path(seq_id), config=self.config,
-            imu_topics=DEFAULT_IMU_TOPICS, vicon_topic=DEFAULT_VICON_TOPIC, calibration={},
-        )  # fmt: skip
+            self._prepared_path(seq_id),
+            bag_path=self._raw_path(seq_id),
+            config=self.config,
+            imu_topics=DEFAULT_IMU_TOPICS,
+            vicon_topic=DEFAULT_VICON_TOPIC,
+            calibration={},
+        )
 
     def _ensure_prepared(self, ids: list[str]) -> dict[str, Path]:
         """Prepare (and with download=True fetch) what is missing or stale; paths by id."""
@@ -372,15 +389,24 @@ class HelmetPoserDataset(Dataset):
         if missing_raw and self.download:
             from helmetposer_data import download
 
-            download.download(self.root, missing_raw)
+            try:
+                download.download(self.root, missing_raw).raise_for_failures()
+            except (download.DownloadError, registry.RegistryError) as exc:
+                raise DatasetError(
+                    f"download of {','.join(missing_raw)} into {self.root} failed: {exc}"
+                ) from exc
             missing_raw = [s for s in missing_raw if not self._raw_path(s).is_file()]
         if missing_raw:
             raise DatasetError(self._missing_message(missing_raw, stale))
         for seq_id, reason in stale.items():
             logger.info("preparing %s (%s)", seq_id, reason)
             try:
-                convert_bag(self._raw_path(seq_id), self._prepared_path(seq_id),
-                            sequence_id=seq_id, config=self.config)  # fmt: skip
+                convert_bag(
+                    self._raw_path(seq_id),
+                    self._prepared_path(seq_id),
+                    sequence_id=seq_id,
+                    config=self.config,
+                )
             except CacheError as exc:
                 raise DatasetError(f"sequence {seq_id}: {exc}") from exc
         return {s: self._prepared_path(s) for s in ids}
@@ -417,9 +443,11 @@ class HelmetPoserDataset(Dataset):
 
     def _resolve_stats(self, stats: Any) -> NormalizationStats | None:
         if stats is not None:
-            return stats if isinstance(stats, NormalizationStats) else (
-                NormalizationStats.from_dict(stats)
-            )  # fmt: skip
+            return (
+                stats
+                if isinstance(stats, NormalizationStats)
+                else (NormalizationStats.from_dict(stats))
+            )
         if self.split in (None, "train"):
             ids, imu = self.sequence_ids, self.imu
         else:
@@ -440,9 +468,10 @@ class HelmetPoserDataset(Dataset):
                     "stats=<train dataset>.stats"
                 ) from None
         imu_m, bias_m = self._moments(ids, imu)
-        return NormalizationStats.from_moments(
-            imu_m, bias_m, f"{imu}, label {self.label}, sequences {','.join(ids)}"
-        )
+        names = ",".join(ids) if len(ids) <= 6 else f"{ids[0]}..{ids[-1]}"
+        where = "this dataset" if self.split is None else "training split"
+        source = f"{where}: {imu}, label {self.label}, {len(ids)} sequences ({names})"
+        return NormalizationStats.from_moments(imu_m, bias_m, source)
 
     # ------------------------------------------------------------------ loading
 
@@ -450,8 +479,13 @@ class HelmetPoserDataset(Dataset):
         path = self._paths[seq_id]
         names = ("acc", "gyro", "windows/stop", "windows/t1", "windows/valid", *_LABELS[self.label])
         if self.sample == "window":
-            names += ("t", "windows/start", "windows/alpha_gt", "windows/beta_gt",
-                      "windows/gamma_gt_wxyz")  # fmt: skip
+            names += (
+                "t",
+                "windows/start",
+                "windows/alpha_gt",
+                "windows/beta_gt",
+                "windows/gamma_gt_wxyz",
+            )
         try:
             arrays = read_arrays(path, self.imu, names)
         except CacheError as exc:
@@ -464,25 +498,39 @@ class HelmetPoserDataset(Dataset):
         if self.normalize and self.stats is not None:
             imu = self.stats.normalize_imu(imu)
             prev = self.stats.normalize_bias(prev)
+        window = self._window_arrays(arrays) if self.sample == "window" else None
+        bounds = []
+        if window is not None:
+            bounds = list(zip(window["start"].tolist(), (window["stop"] + 1).tolist(), strict=True))
         return _SequenceArrays(
             id=seq_id,
             imu=torch.from_numpy(imu.astype(np.float32)),
             prev_bias=torch.from_numpy(prev.astype(np.float32)),
             bias=torch.from_numpy(label.astype(np.float32)),
+            target=torch.from_numpy(label[:, _TARGETS[self.target]].astype(np.float32)),
+            window_index=torch.arange(valid.shape[0], dtype=torch.int64),
             t=torch.from_numpy(arrays["windows/t1"].astype(np.float64)),
             valid=torch.from_numpy(valid),
-            window=self._window_arrays(arrays) if self.sample == "window" else None,
+            window=window,
+            bounds=bounds,
         )
 
     @staticmethod
     def _window_arrays(arrays: Mapping[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        keys = {"t": "t", "acc": "acc", "gyro": "gyro", "start": "windows/start",
-                "stop": "windows/stop", "alpha_gt": "windows/alpha_gt",
-                "beta_gt": "windows/beta_gt", "gamma_gt_wxyz": "windows/gamma_gt_wxyz"}  # fmt: skip
+        keys = {
+            "t": "t",
+            "acc": "acc",
+            "gyro": "gyro",
+            "start": "windows/start",
+            "stop": "windows/stop",
+            "alpha_gt": "windows/alpha_gt",
+            "beta_gt": "windows/beta_gt",
+            "gamma_gt_wxyz": "windows/gamma_gt_wxyz",
+        }
         return {k: torch.from_numpy(np.ascontiguousarray(arrays[v])) for k, v in keys.items()}
 
-    def _build_index(self) -> np.ndarray:
-        """(n, 2) int64 rows ``(sequence index, first window)`` of every sample."""
+    def _build_index(self) -> list[tuple[int, int]]:
+        """``(sequence index, first window)`` of every sample."""
         rows: list[tuple[int, int]] = []
         for seq_index, data in enumerate(self._data):
             valid = data.valid.numpy()
@@ -491,56 +539,65 @@ class HelmetPoserDataset(Dataset):
                 continue
             for run in _valid_runs(valid):
                 rows += [(seq_index, k) for k in _history_starts(run, self.history, self.stride)]
-        return np.asarray(rows, dtype=np.int64).reshape(-1, 2)
+        return rows
 
     # ------------------------------------------------------------------ access
 
     def __len__(self) -> int:
-        return int(self._index.shape[0])
+        return len(self._index)
 
     def __getitem__(self, index: int) -> tuple[Any, Any]:
-        if not -len(self) <= index < len(self):
-            raise IndexError(f"sample {index} out of range for {len(self)} samples")
-        seq_index, k = (int(v) for v in self._index[index])
+        """Sample ``index`` as ``(x, y)`` (formats in the module docstring and docs/SCHEMA.md).
+
+        Without transforms the tensors are views of the dataset's memory, like
+        :class:`torch.utils.data.TensorDataset` (the DataLoader's collate copies them); do not
+        modify them in place. Transforms receive copies.
+        """
+        try:
+            seq_index, k = self._index[index]
+        except IndexError:
+            raise IndexError(f"sample {index} out of range for {len(self)} samples") from None
         data = self._data[seq_index]
-        x, y = self._window_sample(data, k) if self.sample == "window" else (
-            self._history_sample(data, k)
-        )  # fmt: skip
+        if self.sample == "window":
+            x, y = self._window_sample(data, k)
+        else:
+            x, y = self._history_sample(data, k)
         if self.transform is not None:
-            x = self.transform(x)
+            x = self.transform({key: value.clone() for key, value in x.items()})
         if self.target_transform is not None:
-            y = self.target_transform(y)
+            y = self.target_transform(y.clone())
         return x, y
 
     def _history_sample(self, data: _SequenceArrays, k: int) -> tuple[dict, torch.Tensor]:
-        steps = slice(k, k + self.history)
+        end = k + self.history
         x = {
-            "imu": data.imu[steps].clone(),
-            "prev_bias": data.prev_bias[steps].clone(),
-            "window_index": torch.arange(k, k + self.history, dtype=torch.int64),
-            "t": data.t[steps].clone(),
-            "valid": data.valid[steps].clone(),
+            "imu": data.imu[k:end],
+            "prev_bias": data.prev_bias[k:end],
+            "window_index": data.window_index[k:end],
+            "t": data.t[k:end],
+            "valid": data.valid[k:end],
         }
-        return x, data.bias[steps, _TARGETS[self.target]].clone()
+        return x, data.target[k:end]
 
-    def _window_sample(self, data: _SequenceArrays, k: int) -> tuple[dict, torch.Tensor]:
+    @staticmethod
+    def _window_sample(data: _SequenceArrays, k: int) -> tuple[dict, torch.Tensor]:
         arrays = data.window
         assert arrays is not None
-        samples = slice(int(arrays["start"][k]), int(arrays["stop"][k]) + 1)
+        start, end = data.bounds[k]
         x = {
-            "acc": arrays["acc"][samples].clone(),
-            "gyro": arrays["gyro"][samples].clone(),
-            "t": arrays["t"][samples].clone(),
-            "alpha_gt": arrays["alpha_gt"][k].clone(),
-            "beta_gt": arrays["beta_gt"][k].clone(),
-            "gamma_gt_wxyz": arrays["gamma_gt_wxyz"][k].clone(),
-            "window_index": torch.tensor(k, dtype=torch.int64),
+            "acc": arrays["acc"][start:end],
+            "gyro": arrays["gyro"][start:end],
+            "t": arrays["t"][start:end],
+            "alpha_gt": arrays["alpha_gt"][k],
+            "beta_gt": arrays["beta_gt"][k],
+            "gamma_gt_wxyz": arrays["gamma_gt_wxyz"][k],
+            "window_index": data.window_index[k],
         }
-        return x, data.bias[k, _TARGETS[self.target]].clone()
+        return x, data.target[k]
 
     def locate(self, index: int) -> tuple[str, int]:
         """``(sequence id, first window index)`` of sample ``index``."""
-        seq_index, k = (int(v) for v in self._index[index])
+        seq_index, k = self._index[index]
         return self._data[seq_index].id, k
 
     def sequence(self, seq_id: str) -> PreparedSequence:
@@ -560,8 +617,13 @@ class HelmetPoserDataset(Dataset):
             ``valid`` (K,) bool and ``t`` (K,) float64 window end times.
         """
         data = self._data[self.sequence_ids.index(self._own_id(seq_id))]
-        return {"imu": data.imu.clone(), "prev_bias": data.prev_bias.clone(),
-                "bias": data.bias.clone(), "valid": data.valid.clone(), "t": data.t.clone()}  # fmt: skip
+        return {
+            "imu": data.imu.clone(),
+            "prev_bias": data.prev_bias.clone(),
+            "bias": data.bias.clone(),
+            "valid": data.valid.clone(),
+            "t": data.t.clone(),
+        }
 
     def _own_id(self, seq_id: str) -> str:
         try:
@@ -597,17 +659,21 @@ class HelmetPoserDataset(Dataset):
         lines = [
             f"Number of samples: {len(self)}",
             f"Root location: {self.root}",
-            f"Split: {self.split} (protocol {self.protocol.name})" if self.protocol else
-            "Split: None (selected sequences)",
+            f"Split: {self.split} (protocol {self.protocol.name})"
+            if self.protocol
+            else "Split: None (selected sequences)",
             f"IMU: {self.imu}",
             self._sample_line(),
             f"Sequences: {len(self.sequence_ids)} ({', '.join(self.sequence_ids)})",
             f"Windows: {self.n_windows - self.n_invalid_windows} valid / "
             f"{self.n_invalid_windows} invalid (excluded)"
-            + (f", {self.n_unused_windows} valid in runs shorter than the history"
-               if self.n_unused_windows else ""),
+            + (
+                f", {self.n_unused_windows} valid in runs shorter than the history"
+                if self.n_unused_windows
+                else ""
+            ),
             "Normalization: " + (self.stats.source if self.normalize and self.stats else "off"),
-        ]  # fmt: skip
+        ]
         if self.transform is not None:
             lines.append(f"Transform: {self.transform!r}")
         if self.target_transform is not None:

@@ -20,7 +20,7 @@ Example:
     >>> rec = read_sequence("A_w.bag", {"livox": "/livox/imu"}, "/vicon/helmet")  # doctest: +SKIP
     >>> gt = compute_ground_truth(rec.imus["livox"], rec.vicon)  # doctest: +SKIP
     >>> gt.biases.bias_gyro.shape, gt.report["n_valid"]  # doctest: +SKIP
-    ((599, 3), 585)
+    ((599, 3), 594)
 """
 
 from __future__ import annotations
@@ -279,7 +279,8 @@ def compute_ground_truth(
         The :class:`GroundTruth`. Its ``report`` holds: ``n_samples``, ``n_samples_dropped``
         (outside the Vicon span), ``n_bad_imu_samples``, ``n_imu_dropouts``, ``n_windows``,
         ``n_valid``, ``n_invalid``, invalid-window counts by cause (``n_invalid_vicon_gap``,
-        ``n_invalid_imu``, ``n_invalid_nonfinite``, ``n_not_converged``), ``n_vicon_gaps``,
+        ``n_invalid_imu``, ``n_invalid_nonfinite``, ``n_not_converged``; a window can have
+        several causes: the pose is NaN inside a Vicon gap), ``n_vicon_gaps``,
         ``vicon_gaps`` (list of [start, end]), median/95th-percentile residuals, median
         ``cond``, max ``n_iter``, the mean and std of the per-window biases, the
         calibration summary and the config fingerprint.
@@ -333,12 +334,13 @@ def compute_ground_truth(
     causes = _invalid_causes(windows, deltas, biases, imu_ok)
     valid = ~np.any(np.stack(list(causes.values())), axis=0)
     t_mid = windows.t_mid
-    bias_acc_denoised = denoise_biases(
-        t_mid, biases.bias_acc, valid, timescale_s=config.denoise_timescale_s
+    denoised = denoise_biases(
+        t_mid,
+        np.concatenate([biases.bias_acc, biases.bias_gyro], axis=1),
+        valid,
+        timescale_s=config.denoise_timescale_s,
     )
-    bias_gyro_denoised = denoise_biases(
-        t_mid, biases.bias_gyro, valid, timescale_s=config.denoise_timescale_s
-    )
+    bias_acc_denoised, bias_gyro_denoised = denoised[:, :3], denoised[:, 3:]
     report = _report(config, calibration, track, windows, biases, valid, causes, imu_ok, n_dropouts)
     report["n_samples_dropped"] = int((~inside).sum())
     return GroundTruth(

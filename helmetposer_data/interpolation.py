@@ -6,7 +6,7 @@ a continuous, differentiable trajectory:
 
 - Positions and the (sign-continuous) quaternion components are low-passed per contiguous
   segment with a zero-phase Butterworth filter (order 4, run forward and backward: magnitude
-  ``1 / (1 + (f / f_c)^8)``, flat pass band, half gain at ``f_c``), then interpolated with a
+  about ``1 / (1 + (f / f_c)^8)``, flat pass band, half gain at ``f_c``), then interpolated with a
   cubic spline. ``smoothing`` gives ``f_c`` in Hz, one value for both or a pair
   ``(position_hz, rotation_hz)``; the default :data:`DEFAULT_SMOOTHING_HZ` was measured on the
   synthetic twin (docs/CALIBRATION.md). ``smoothing=None`` gives the interpolating cubic spline.
@@ -31,6 +31,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -52,7 +53,6 @@ __all__ = [
     "lowpass",
     "quat_to_matrix",
     "smoothing_cutoffs",
-    "smoothing_spline",
     "transform_track",
 ]
 
@@ -169,18 +169,22 @@ def smoothing_cutoffs(smoothing: Smoothing) -> tuple[float | None, float | None]
     return tuple(None if not v else float(v) for v in pair)  # type: ignore[return-value]
 
 
-def lowpass(t: np.ndarray, y: np.ndarray, cutoff_hz: float | None) -> tuple[np.ndarray, np.ndarray]:
+def lowpass(
+    t: np.ndarray, y: np.ndarray, cutoff_hz: float | Sequence[float | None] | None
+) -> tuple[np.ndarray, np.ndarray]:
     """Zero-phase low-pass of samples: Butterworth forward-backward on an even grid.
 
-    The filter (order :data:`FILTER_ORDER`, run forward and backward) has the magnitude
-    response ``1 / (1 + (f / cutoff_hz)^(2 * FILTER_ORDER))``: zero phase, flat pass band, half
-    gain at ``cutoff_hz``. Samples that are not evenly spaced (jittered stamps, a dropped
+    The filter (digital Butterworth of order :data:`FILTER_ORDER`, run forward and backward)
+    has the magnitude response ``1 / (1 + (tan(pi f / fs) / tan(pi cutoff_hz / fs))^8)``, about
+    ``1 / (1 + (f / cutoff_hz)^8)`` well below the Nyquist frequency: zero phase, flat pass band,
+    half gain at ``cutoff_hz``. Samples that are not evenly spaced (jittered stamps, a dropped
     sample) are first resampled onto an even grid with the interpolating cubic spline.
 
     Args:
         t: (n,) strictly increasing sample times [s], n >= 3.
         y: (n,) or (n, m) samples.
-        cutoff_hz: Half-gain frequency [Hz]; None or 0 returns the samples unchanged.
+        cutoff_hz: Half-gain frequency [Hz], or one per column of ``y``; None or 0 leaves the
+            samples (or that column) unfiltered.
 
     Returns:
         ``(t_out, y_out)``: the (possibly resampled) times and the filtered values.
@@ -192,12 +196,23 @@ def lowpass(t: np.ndarray, y: np.ndarray, cutoff_hz: float | None) -> tuple[np.n
     y = np.asarray(y, dtype=np.float64)
     if t.shape[0] < 3:
         raise InterpolationError(f"low-pass filtering needs at least 3 samples, got {t.shape[0]}")
-    if cutoff_hz is None or cutoff_hz == 0:
+    columns = 1 if y.ndim == 1 else y.shape[1]
+    cutoffs = list(cutoff_hz) if isinstance(cutoff_hz, (list, tuple)) else [cutoff_hz] * columns
+    if len(cutoffs) != columns:
+        raise InterpolationError(f"{len(cutoffs)} cut-offs given for {columns} columns")
+    for value in cutoffs:
+        if value is not None and not value >= 0:
+            raise InterpolationError(f"smoothing cut-off must be positive (Hz), got {value}")
+    if not any(cutoffs):
         return t, y
-    if not cutoff_hz > 0:
-        raise InterpolationError(f"smoothing cut-off must be positive (Hz), got {cutoff_hz}")
     grid, y = _on_even_grid(t, y)
-    return grid, _filter_even(grid, y, cutoff_hz)
+    if y.ndim == 1:
+        return grid, _filter_even(grid, y, cutoffs[0])
+    out = y.copy()
+    for value in set(cutoffs):
+        cols = [k for k, c in enumerate(cutoffs) if c == value]
+        out[:, cols] = _filter_even(grid, y[:, cols], value)
+    return grid, out
 
 
 def _on_even_grid(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -216,24 +231,6 @@ def _filter_even(grid: np.ndarray, y: np.ndarray, cutoff_hz: float | None) -> np
         return y
     b, a = butter(FILTER_ORDER, cutoff_hz / nyquist)
     return filtfilt(b, a, y, axis=0, padlen=min(3 * len(b), grid.shape[0] - 1))
-
-
-def smoothing_spline(t: np.ndarray, y: np.ndarray, cutoff_hz: float | None) -> CubicSpline:
-    """Natural cubic spline through the :func:`lowpass`-filtered samples.
-
-    Args:
-        t: (n,) strictly increasing sample times [s], n >= 3.
-        y: (n,) or (n, m) samples.
-        cutoff_hz: Half-gain frequency [Hz]; None or 0 gives the interpolating spline.
-
-    Returns:
-        A :class:`scipy.interpolate.CubicSpline` (call it with ``nu=1, 2`` for derivatives).
-
-    Raises:
-        InterpolationError: See :func:`lowpass`.
-    """
-    t_out, y_out = lowpass(t, y, cutoff_hz)
-    return CubicSpline(t_out, y_out)
 
 
 def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -465,6 +462,7 @@ def fit_vicon(
     *,
     max_gap_s: float = DEFAULT_MAX_GAP_S,
     smoothing: Smoothing = DEFAULT_SMOOTHING_HZ,
+    edge_margin_s: float | None = None,
 ) -> ViconSpline:
     """Fit the Vicon trajectory per contiguous segment.
 
@@ -474,6 +472,8 @@ def fit_vicon(
         max_gap_s: Consecutive valid samples further apart than this bound a gap.
         smoothing: Low-pass half-gain frequency [Hz], or ``(position_hz, rotation_hz)``;
             None for the interpolating cubic spline.
+        edge_margin_s: Query times closer than this to a gap edge are invalid; None for one
+            Vicon period (the median spacing of the valid samples).
 
     Returns:
         The fitted :class:`ViconSpline`.
@@ -483,6 +483,11 @@ def fit_vicon(
             or duplicate stamps, or no segment with at least ``MIN_SEGMENT_SAMPLES`` samples.
     """
     cutoffs = smoothing_cutoffs(smoothing)
+    if not max_gap_s > 0 or (edge_margin_s is not None and not edge_margin_s >= 0):
+        raise InterpolationError(
+            f"max_gap_s={max_gap_s!r} must be positive and edge_margin_s={edge_margin_s!r} "
+            "non-negative (seconds)"
+        )
     t, p, q = _checked_samples(vicon)
     breaks = np.flatnonzero(np.diff(t) > max_gap_s)
     gaps = np.stack([t[breaks], t[breaks + 1]], axis=1) if breaks.size else np.zeros((0, 2))
@@ -498,23 +503,16 @@ def fit_vicon(
             f"Vicon topic {_topic(vicon)}: no contiguous stretch of {MIN_SEGMENT_SAMPLES} or more "
             f"samples without a gap > {max_gap_s} s ({len(gaps)} gaps); raise max_gap_s?"
         )
-    return ViconSpline(segments, gaps, period, period, cutoffs, (float(t[0]), float(t[-1])))
+    margin = period if edge_margin_s is None else float(edge_margin_s)
+    return ViconSpline(segments, gaps, period, margin, cutoffs, (float(t[0]), float(t[-1])))
 
 
 def _fit_segment(
     t: np.ndarray, p: np.ndarray, q: np.ndarray, cutoffs: tuple[float | None, float | None]
 ) -> _Segment:
     """One spline over (p, q) of a contiguous segment, each low-passed with its own cut-off."""
-    grid, values = t, np.concatenate([p, q], axis=1)
-    if any(cutoffs):
-        grid, values = _on_even_grid(t, values)
-        values = np.concatenate(
-            [
-                _filter_even(grid, values[:, :3], cutoffs[0]),
-                _filter_even(grid, values[:, 3:], cutoffs[1]),
-            ],
-            axis=1,
-        )
+    columns = [cutoffs[0]] * 3 + [cutoffs[1]] * 4
+    grid, values = lowpass(t, np.concatenate([p, q], axis=1), columns)
     return _Segment(float(t[0]), float(t[-1]), CubicSpline(grid, values))
 
 
@@ -524,6 +522,7 @@ def interpolate_vicon(
     *,
     max_gap_s: float = DEFAULT_MAX_GAP_S,
     smoothing: Smoothing = DEFAULT_SMOOTHING_HZ,
+    edge_margin_s: float | None = None,
 ) -> PoseTrack:
     """Helmet pose, velocity, acceleration and body rates at the query times.
 
@@ -536,6 +535,8 @@ def interpolate_vicon(
         smoothing: Low-pass half-gain frequency [Hz] for positions and rotations, or a pair
             ``(position_hz, rotation_hz)`` (default :data:`DEFAULT_SMOOTHING_HZ`); None for the
             interpolating cubic spline.
+        edge_margin_s: Query times closer than this to a gap edge are invalid; None for one
+            Vicon period.
 
     Returns:
         The :class:`PoseTrack` in the helmet frame, NaN where not valid.
@@ -543,7 +544,8 @@ def interpolate_vicon(
     Raises:
         InterpolationError: See :func:`fit_vicon`; also non-finite query times.
     """
-    return fit_vicon(vicon, max_gap_s=max_gap_s, smoothing=smoothing).evaluate(t_query)
+    spline = fit_vicon(vicon, max_gap_s=max_gap_s, smoothing=smoothing, edge_margin_s=edge_margin_s)
+    return spline.evaluate(t_query)
 
 
 def transform_track(track: PoseTrack, R_HI: np.ndarray, p_HI: np.ndarray) -> PoseTrack:

@@ -357,7 +357,7 @@ def _check_samples(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> tuple[np
 
 
 # Samples (window x step) processed per block: bounds the memory of the precomputed
-# increments (about 1 KiB per sample) for hour-long sequences.
+# increments (a few hundred bytes per sample) for hour-long sequences.
 _BLOCK_SAMPLES = 1 << 17
 
 
@@ -370,13 +370,12 @@ def _step_inputs(
     ba: np.ndarray,
     bg: np.ndarray,
     scheme: str,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Everything that does not depend on the running state, for all steps at once.
 
     Returns:
         h (S,K) step lengths (0 past a window's stop), force (S+1,K,3) bias-corrected samples,
-        force_skew (S+1,K,3,3), dR (S,K,3,3) rotation increments, Jr_h (S,K,3,3) their right
-        Jacobians times h.
+        dR (S,K,3,3) rotation increments, Jr_h (S,K,3,3) their right Jacobians times h.
     """
     last = t.shape[0] - 1
     n_steps = int((stop - start).max())
@@ -390,21 +389,43 @@ def _step_inputs(
     rate = np.where(unused[..., None], 0.0, gyro[idx] - bg[None])
     h = np.where(offsets[:-1] >= length, 0.0, t[idx[1:]] - t[idx[:-1]])
     omega = rate[:-1] if scheme == "euler" else 0.5 * (rate[:-1] + rate[1:])
-    phi = omega * h[..., None]
-    theta2, a, b, c = _exp_coefficients(phi)
-    # [phi]x^2 = phi phi^T - theta^2 I, cheaper than a matrix product.
-    k = _skew(phi)
-    outer = phi[..., :, None] * phi[..., None, :]
-    diag = np.eye(3) * 1.0
-    dR = (a[..., None, None] * k + b[..., None, None] * outer) + (1.0 - b * theta2)[
-        ..., None, None
-    ] * diag
-    Jr_h = (
-        (-b * h)[..., None, None] * k
-        + (c * h)[..., None, None] * outer
-        + ((1.0 - c * theta2) * h)[..., None, None] * diag
-    )
-    return h, force, _skew(force), dR, Jr_h
+    dR, Jr_h = _rotation_increments(omega * h[..., None], h)
+    return h, force, dR, Jr_h
+
+
+def _rotation_increments(phi: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Exp(phi)`` and ``J_r(phi) h`` entry by entry (9x less work than 3x3 broadcasting).
+
+    With ``K = [phi]x`` and ``K^2 = phi phi^T - theta^2 I``:
+    ``Exp = I + a K + b K^2`` and ``J_r = I - b K + c K^2``.
+    """
+    _, a, b, c = _exp_coefficients(phi)
+    x, y, z = phi[..., 0], phi[..., 1], phi[..., 2]
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    dR = np.empty((*phi.shape[:-1], 3, 3))
+    ax, ay, az = a * x, a * y, a * z
+    dR[..., 0, 0] = 1.0 - b * (yy + zz)
+    dR[..., 1, 1] = 1.0 - b * (xx + zz)
+    dR[..., 2, 2] = 1.0 - b * (xx + yy)
+    dR[..., 0, 1] = b * xy - az
+    dR[..., 1, 0] = b * xy + az
+    dR[..., 0, 2] = b * xz + ay
+    dR[..., 2, 0] = b * xz - ay
+    dR[..., 1, 2] = b * yz - ax
+    dR[..., 2, 1] = b * yz + ax
+    bh, ch = b * h, c * h
+    bx, by, bz = bh * x, bh * y, bh * z
+    Jr_h = np.empty_like(dR)
+    Jr_h[..., 0, 0] = h - ch * (yy + zz)
+    Jr_h[..., 1, 1] = h - ch * (xx + zz)
+    Jr_h[..., 2, 2] = h - ch * (xx + yy)
+    Jr_h[..., 0, 1] = ch * xy + bz
+    Jr_h[..., 1, 0] = ch * xy - bz
+    Jr_h[..., 0, 2] = ch * xz - by
+    Jr_h[..., 2, 0] = ch * xz + by
+    Jr_h[..., 1, 2] = ch * yz + bx
+    Jr_h[..., 2, 1] = ch * yz - bx
+    return dR, Jr_h
 
 
 def _integrate_block(
@@ -418,9 +439,7 @@ def _integrate_block(
     scheme: str,
 ) -> dict[str, np.ndarray]:
     """Pre-integrate one block of windows; loops over the step index only."""
-    h_all, force, force_skew, dR_all, Jr_h_all = _step_inputs(
-        t, acc, gyro, start, stop, ba, bg, scheme
-    )
+    h_all, force, dR_all, Jr_h_all = _step_inputs(t, acc, gyro, start, stop, ba, bg, scheme)
     n_windows = start.shape[0]
     R = np.broadcast_to(np.eye(3), (n_windows, 3, 3)).copy()
     J_gamma = np.zeros((n_windows, 3, 3))
@@ -430,7 +449,8 @@ def _integrate_block(
     J_alpha_bg = np.zeros((n_windows, 3, 3))
     J_beta_ba = np.zeros((n_windows, 3, 3))
     J_beta_bg = np.zeros((n_windows, 3, 3))
-    # Rotated specific force R f and its derivatives: d/db_a = -R, d/db_g = -R [f]x J_gamma.
+    # Rotated specific force R f and its derivatives: d/db_a = -R and
+    # d/db_g = -R [f]x J_gamma = -[R f]x R J_gamma.
     a_rot = np.einsum("kij,kj->ki", R, force[0])
     da_dbg = np.zeros((n_windows, 3, 3))
     for i in range(h_all.shape[0]):
@@ -441,12 +461,12 @@ def _integrate_block(
         if scheme == "euler":
             a_step, da_dba, da_dbg_step = a_rot, -R, da_dbg
             a_rot = np.einsum("kij,kj->ki", R1, force[i + 1])
-            da_dbg = -(R1 @ force_skew[i + 1]) @ J1
+            da_dbg = -_skew(a_rot) @ (R1 @ J1)
         else:
             # Midpoint: the mean of this sample's and the next one's rotated force; the next
             # one's is carried over as the following step's first.
             a_next = np.einsum("kij,kj->ki", R1, force[i + 1])
-            da_dbg_next = -(R1 @ force_skew[i + 1]) @ J1
+            da_dbg_next = -_skew(a_next) @ (R1 @ J1)
             a_step = 0.5 * (a_rot + a_next)
             da_dba = -0.5 * (R + R1)
             da_dbg_step = 0.5 * (da_dbg + da_dbg_next)

@@ -1,4 +1,4 @@
-"""Command line: convert raw bags into the HDF5 cache (``python -m helmetposer_data.prepare``).
+r"""Command line: convert raw bags into the HDF5 cache (``python -m helmetposer_data.prepare``).
 
 Two forms:
 
@@ -13,7 +13,7 @@ Up-to-date files are kept (their cache key matches); ``--force`` rebuilds them.
 
 Example:
     python -m helmetposer_data.prepare --root ~/.cache/helmetposer --workers 2
-    python -m helmetposer_data.prepare --bag walk.bag --out walk.h5 \\
+    python -m helmetposer_data.prepare --bag walk.bag --out walk.h5 \
         --imu-topic livox=/my/imu --vicon-topic /mocap/helmet/pose
 """
 
@@ -140,8 +140,15 @@ def prepare_bag(
     started = time.perf_counter()
     name = sequence_id or Path(bag_path).stem
     try:
-        path = convert_bag(bag_path, out_path, sequence_id=sequence_id, imu_topics=imu_topics,
-                           vicon_topic=vicon_topic, config=config, force=force)  # fmt: skip
+        path = convert_bag(
+            bag_path,
+            out_path,
+            sequence_id=sequence_id,
+            imu_topics=imu_topics,
+            vicon_topic=vicon_topic,
+            config=config,
+            force=force,
+        )
         summary = summarize(path)
     except (ValueError, RuntimeError, OSError) as exc:
         return PrepareResult(name, None, time.perf_counter() - started, {}, f"{exc}")
@@ -151,8 +158,13 @@ def prepare_bag(
 def _prepare_job(args: tuple[str, str, dict[str, Any] | None, bool]) -> PrepareResult:
     root, sequence_id, config_dict, force = args
     config = GroundTruthConfig(**config_dict) if config_dict is not None else None
-    return prepare_bag(_raw_bag_path(root, sequence_id), prepared_path(root, sequence_id),
-                       sequence_id=sequence_id, config=config, force=force)  # fmt: skip
+    return prepare_bag(
+        _raw_bag_path(root, sequence_id),
+        prepared_path(root, sequence_id),
+        sequence_id=sequence_id,
+        config=config,
+        force=force,
+    )
 
 
 def _selected(root: Path, sequences: Iterable[str] | str | None) -> list[str]:
@@ -249,16 +261,27 @@ def _build_parser() -> argparse.ArgumentParser:
     batch = parser.add_argument_group("a dataset root")
     batch.add_argument("--root", type=Path, help="dataset root holding raw/ (writes prepared/)")
     batch.add_argument("--sequences", nargs="+", help="ids such as A_w D_r (default: all found)")
-    batch.add_argument("--workers", type=int, default=max(1, min(4, os.cpu_count() or 1)),
-                       help="parallel processes (default: min(4, CPUs))")  # fmt: skip
+    batch.add_argument(
+        "--workers",
+        type=int,
+        default=max(1, min(4, os.cpu_count() or 1)),
+        help="parallel processes (default: min(4, CPUs))",
+    )
     single = parser.add_argument_group("one bag")
     single.add_argument("--bag", type=Path, help="a bag to convert")
     single.add_argument("--out", type=Path, help="the .h5 file to write")
     single.add_argument("--sequence-id", help="id stored in the file (default: the bag's stem)")
-    single.add_argument("--imu-topic", action="append", metavar="NAME=/TOPIC",
-                        help="IMU name and topic; repeat per IMU (default: livox and vectornav)")  # fmt: skip
-    single.add_argument("--vicon-topic", default=DEFAULT_VICON_TOPIC,
-                        help=f"helmet pose topic (default {DEFAULT_VICON_TOPIC})")  # fmt: skip
+    single.add_argument(
+        "--imu-topic",
+        action="append",
+        metavar="NAME=/TOPIC",
+        help="IMU name and topic; repeat per IMU (default: livox and vectornav)",
+    )
+    single.add_argument(
+        "--vicon-topic",
+        default=DEFAULT_VICON_TOPIC,
+        help=f"helmet pose topic (default {DEFAULT_VICON_TOPIC})",
+    )
     settings = parser.add_argument_group("settings")
     settings.add_argument("--gravity", type=float, help="gravity magnitude [m/s^2]")
     settings.add_argument("--window-samples", type=int, help="IMU intervals per window")
@@ -288,8 +311,10 @@ def _report(results: Sequence[PrepareResult]) -> int:
     ok = len(results) - failed
     total_windows = sum(s["windows"] for r in results for s in r.summary.values())
     total_invalid = sum(s["invalid"] for r in results for s in r.summary.values())
-    print(f"prepared {ok}/{len(results)} sequences: {total_windows} windows "
-          f"({total_invalid} invalid) over all IMUs")  # fmt: skip
+    print(
+        f"prepared {ok}/{len(results)} sequences: {total_windows} windows "
+        f"({total_invalid} invalid) over all IMUs"
+    )
     return 1 if failed else 0
 
 
@@ -297,8 +322,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (0: all prepared, 1: a failure)."""
     parser = _build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")  # fmt: skip
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
     if (args.root is None) == (args.bag is None):
         parser.error("give either --root DIR or --bag FILE --out FILE")
     if args.bag is not None and args.out is None:
@@ -309,12 +336,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = _config_from_args(args)
         if args.bag is not None:
             topics = _parse_topics(args.imu_topic)
-            results = [prepare_bag(args.bag, args.out, sequence_id=args.sequence_id,
-                                   imu_topics=topics or DEFAULT_IMU_TOPICS,
-                                   vicon_topic=args.vicon_topic, config=config, force=args.force)]  # fmt: skip
+            results = [
+                prepare_bag(
+                    args.bag,
+                    args.out,
+                    sequence_id=args.sequence_id,
+                    imu_topics=topics or DEFAULT_IMU_TOPICS,
+                    vicon_topic=args.vicon_topic,
+                    config=config,
+                    force=args.force,
+                )
+            ]
         else:
-            results = prepare_root(args.root, args.sequences, workers=args.workers,
-                                   force=args.force, config=config, progress=not args.quiet)  # fmt: skip
+            results = prepare_root(
+                args.root,
+                args.sequences,
+                workers=args.workers,
+                force=args.force,
+                config=config,
+                progress=not args.quiet,
+            )
     except (argparse.ArgumentTypeError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -13,6 +13,7 @@ also checked to need no such cleaning at all (so the comparison is message by me
 from __future__ import annotations
 
 import shutil
+import struct
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -374,7 +375,9 @@ def test_every_vicon_type_in_ros1(tmp_path: Path, msgtype: str):
     assert vicon.report.decoder == expected
 
 
-@pytest.mark.parametrize("storage", [StoragePlugin.SQLITE3, StoragePlugin.MCAP])
+@pytest.mark.parametrize(
+    "storage", [StoragePlugin.SQLITE3, StoragePlugin.MCAP], ids=["sqlite3", "mcap"]
+)
 @pytest.mark.parametrize("msgtype", VICON_TYPES)
 def test_every_vicon_type_in_ros2(tmp_path: Path, storage: StoragePlugin, msgtype: str):
     ts = custom_typestore(Stores.ROS2_HUMBLE)
@@ -389,7 +392,9 @@ def test_every_vicon_type_in_ros2(tmp_path: Path, storage: StoragePlugin, msgtyp
     assert_poses_equal(vicon, truth)
 
 
-@pytest.mark.parametrize("storage", [StoragePlugin.SQLITE3, StoragePlugin.MCAP])
+@pytest.mark.parametrize(
+    "storage", [StoragePlugin.SQLITE3, StoragePlugin.MCAP], ids=["sqlite3", "mcap"]
+)
 def test_ros2_imu_with_varying_frame_ids_and_big_endian_messages(
     tmp_path: Path, storage: StoragePlugin
 ):
@@ -575,6 +580,25 @@ def test_generic_decoder_agrees_with_fast_path(tmp_path: Path, monkeypatch: pyte
     assert_imu_equals(slow, truth)
 
 
+@pytest.mark.parametrize("compression", ["bz2", "lz4"])
+def test_threaded_decompression_gives_the_same_arrays(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str
+):
+    truth = ImuTruth(1500, seed=20)
+    path = write_ros1(
+        tmp_path / "t.bag",
+        [("/imu", "sensor_msgs/msg/Imu", truth.messages(TS1))],
+        compression=compression,
+        chunk_threshold=3_000,
+    )  # ~150 chunks
+    monkeypatch.setattr(bag, "_decompress_threads", lambda: 3)
+    threaded = bag.read_imu(path, "/imu")
+    monkeypatch.setattr(bag, "_decompress_threads", lambda: 1)
+    sequential = bag.read_imu(path, "/imu")
+    assert_imu_equals(threaded, truth)
+    assert_imu_equals(sequential, truth)
+
+
 # ---------------------------------------------------------------------------------------
 # Bad input
 # ---------------------------------------------------------------------------------------
@@ -649,7 +673,7 @@ def test_empty_garbage_missing_and_ros2_like_paths(tmp_path: Path):
         bag.read_imu(tmp_path / "nope.bag", "/imu")
     not_a_bag_dir = tmp_path / "dir"
     not_a_bag_dir.mkdir()
-    with pytest.raises(BagError, match="dir"):
+    with pytest.raises(BagError, match=r"dir: a directory without metadata\.yaml"):
         bag.list_topics(not_a_bag_dir)
 
 
@@ -685,6 +709,64 @@ def test_corrupt_chunk_is_reported_not_a_library_traceback(small_bag: Path, tmp_
     broken.write_bytes(bytes(data))
     with pytest.raises(BagError, match=r"broken.bag: the chunk at byte \d+ is damaged"):
         bag.read_imu(broken, "/imu")
+
+
+def test_ros1_connection_without_embedded_definition_uses_the_standard_one(tmp_path: Path):
+    truth = ImuTruth(50, seed=19)
+    writer = Ros1Writer(tmp_path / "nodef.bag")
+    with writer:
+        _, md5 = TS1.generate_msgdef("sensor_msgs/msg/Imu")
+        conn = writer.add_connection("/imu", "sensor_msgs/msg/Imu", msgdef="", md5sum=md5)
+        for ns, msg in truth.messages(TS1):
+            writer.write(conn, ns, TS1.serialize_ros1(msg, "sensor_msgs/msg/Imu"))
+    assert_imu_equals(bag.read_imu(tmp_path / "nodef.bag", "/imu"), truth)
+    writer = Ros1Writer(tmp_path / "nodef_custom.bag")
+    with writer:
+        writer.add_connection("/v", "vicon/msg/Subject", msgdef="", md5sum="0" * 32)
+    with pytest.raises(BagError, match="no usable definition of vicon/msg/Subject"):
+        bag.read_vicon(tmp_path / "nodef_custom.bag", "/v")
+
+
+def ros1_record(fields: dict[str, bytes], data: bytes) -> bytes:
+    """One ROS1 record: header fields (in the order given) and data, each length-prefixed."""
+    items = [name.encode() + b"=" + value for name, value in fields.items()]
+    header = b"".join(struct.pack("<I", len(item)) + item for item in items)
+    return struct.pack("<I", len(header)) + header + struct.pack("<I", len(data)) + data
+
+
+def test_message_records_behind_connection_records_and_any_field_order():
+    """Index offsets may point at a connection record written just before the message."""
+    time_field = struct.pack("<II", 5, 6)
+    conn = ros1_record(
+        {"op": b"\x07", "conn": struct.pack("<I", 0), "topic": b"/imu"},
+        ros1_record({"topic": b"/imu", "type": b"x/Y"}, b"")[8:],
+    )
+    first = ros1_record(
+        {"op": b"\x02", "conn": struct.pack("<I", 0), "time": time_field}, b"first message"
+    )
+    second = ros1_record(
+        {"time": time_field, "conn": struct.pack("<I", 0), "op": b"\x02"}, b"second"
+    )
+    third = ros1_record(
+        {"conn": struct.pack("<I", 0), "op": b"\x02", "time": time_field, "extra": b"1234"},
+        b"third one",
+    )
+    chunk = b"".join([conn, first, second, third, second])
+    offsets = np.array(
+        [
+            0,
+            len(conn) + len(first),
+            len(conn) + len(first) + len(second),
+            len(conn) + len(first) + len(second) + len(third),
+        ]
+    )
+    reader = object.__new__(bag._Ros1Bag)
+    reader.path = Path("crafted.bag")
+    starts, ends = reader._message_spans(np.frombuffer(chunk, np.uint8), offsets, "a chunk")
+    got = [chunk[s:e] for s, e in zip(starts, ends, strict=True)]
+    assert got == [b"first message", b"second", b"third one", b"second"]
+    with pytest.raises(BagError, match=r"crafted\.bag: a chunk is damaged"):
+        reader._message_spans(np.frombuffer(chunk, np.uint8), np.array([len(chunk) - 2]), "a chunk")
 
 
 def test_topic_without_messages(tmp_path: Path):
@@ -812,15 +894,17 @@ def test_real_messages_rechunked_in_every_compression(
                     msgdef=conn.msgdef.data,
                     md5sum=conn.digest,
                 )
-                for _, record_ns, raw in reader.messages(connections=[conn]):
+                for i, (_, record_ns, raw) in enumerate(reader.messages(connections=[conn])):
+                    if i == 4000:  # the full topics are compared in the tests above
+                        break
                     writer.write(new, record_ns, raw)
     seq = bag.read_sequence(out, {"husky": "/imu/data"}, "/groundtruth")
     check_imu_against_reference(seq.imus["husky"], rosbags_reference(out, "/imu/data", imu_values))
     check_poses_against_reference(seq.vicon, rosbags_reference(out, "/groundtruth", pose_values))
     # and equal to what the original bags give
     original = bag.read_vicon(sources[1][0], "groundtruth")
-    np.testing.assert_array_equal(seq.vicon.p, original.p)
-    np.testing.assert_array_equal(seq.vicon.t, original.t)
+    np.testing.assert_array_equal(seq.vicon.p, original.p[:4000])
+    np.testing.assert_array_equal(seq.vicon.t, original.t[:4000])
 
 
 @pytest.mark.parametrize("name", REAL_BAGS)

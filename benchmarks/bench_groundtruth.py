@@ -1,0 +1,295 @@
+"""Benchmark and accuracy figures of the ground-truth pipeline on the synthetic twin.
+
+Speed (default): a 5-minute synthetic sequence (bag written once into a temp folder), the
+whole pipeline (calibrate, interpolate, pre-integrate, solve, denoise) timed, and the
+pre-integration work side by side with
+
+(a) gtsam: a per-window loop of ``PreintegratedImuMeasurementsManifold.integrateMeasurement``
+    per sample plus ``predict`` for the bias Jacobians (the same Euler scheme, same values);
+(b) a straightforward per-sample Python implementation of our midpoint scheme.
+
+Each implementation does one pass (every window, values and bias Jacobians); the pipeline
+does ``n_passes`` of them (zero bias + solver re-integrations), reported too.
+
+Accuracy (``--accuracy``): every motion and IMU, noisy and noise-free twin, euler and
+midpoint: RMS error of the per-window and denoised biases against the simulated truth, the
+calibration errors and the Delta-alpha figures. These are the tables of docs/GROUNDTRUTH.md.
+
+Usage:
+    python benchmarks/bench_groundtruth.py [--duration 300] [--repeat 3]
+    python benchmarks/bench_groundtruth.py --accuracy [--duration 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from helmetposer_data import synthetic
+from helmetposer_data.bag import read_sequence
+from helmetposer_data.calibration import Calibration, calibrate
+from helmetposer_data.groundtruth import GroundTruthConfig, compute_ground_truth
+from helmetposer_data.metrics import evaluate_correction, oracle_report
+from helmetposer_data.preintegration import preintegrate, so3_exp
+
+IMUS = {"livox": "/livox/imu", "vectornav": "/vectorNAV/IMU"}
+ACC_UNITS = {"livox": "g", "vectornav": "m/s^2"}
+
+
+def best_of(repeat: int, fn, *args, **kwargs):
+    """Minimum wall time over ``repeat`` runs and the last result."""
+    times, result = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = fn(*args, **kwargs)
+        times.append(time.perf_counter() - t0)
+    return min(times), result
+
+
+# --------------------------------------------------------------------------- baselines
+
+
+def gtsam_pass(t, acc, gyro, windows, bias_acc, bias_gyro):
+    """(a) One pre-integration pass with gtsam: values and bias Jacobians per window."""
+    import gtsam
+
+    params = gtsam.PreintegrationParams.MakeSharedU(0.0)
+    out = np.zeros((len(windows), 3))
+    for k, (start, stop) in enumerate(zip(windows.start, windows.stop, strict=True)):
+        bias = gtsam.imuBias.ConstantBias(bias_acc[k], bias_gyro[k])
+        pim = gtsam.PreintegratedImuMeasurementsManifold(params, bias)
+        for i in range(start, stop):
+            pim.integrateMeasurement(acc[i], gyro[i], t[i + 1] - t[i])
+        H1 = np.zeros((9, 9), order="F")
+        H2 = np.zeros((9, 6), order="F")
+        pim.predict(gtsam.NavState(), bias, H1, H2)
+        out[k] = pim.deltaPij()
+    return out
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _right_jacobian(phi):
+    theta = np.linalg.norm(phi)
+    k = _skew(phi)
+    if theta < 1e-4:
+        return np.eye(3) - 0.5 * k + k @ k / 6.0
+    return (
+        np.eye(3)
+        - (1 - np.cos(theta)) / theta**2 * k
+        + (theta - np.sin(theta)) / theta**3 * (k @ k)
+    )
+
+
+def python_pass(t, acc, gyro, windows, bias_acc, bias_gyro):
+    """(b) One midpoint pass, sample by sample in Python (values and bias Jacobians)."""
+    out = np.zeros((len(windows), 3))
+    for k, (start, stop) in enumerate(zip(windows.start, windows.stop, strict=True)):
+        ba, bg = bias_acc[k], bias_gyro[k]
+        R, Jg = np.eye(3), np.zeros((3, 3))
+        alpha, beta = np.zeros(3), np.zeros(3)
+        Jaa, Jag, Jba, Jbg = (np.zeros((3, 3)) for _ in range(4))
+        for i in range(start, stop):
+            h = t[i + 1] - t[i]
+            phi = (0.5 * (gyro[i] + gyro[i + 1]) - bg) * h
+            dR = so3_exp(phi)
+            R1 = R @ dR
+            Jg1 = dR.T @ Jg - _right_jacobian(phi) * h
+            f0, f1 = acc[i] - ba, acc[i + 1] - ba
+            a = 0.5 * (R @ f0 + R1 @ f1)
+            da_ba = -0.5 * (R + R1)
+            da_bg = -0.5 * (R @ _skew(f0) @ Jg + R1 @ _skew(f1) @ Jg1)
+            alpha = alpha + beta * h + 0.5 * a * h * h
+            Jaa = Jaa + Jba * h + 0.5 * da_ba * h * h
+            Jag = Jag + Jbg * h + 0.5 * da_bg * h * h
+            beta = beta + a * h
+            Jba = Jba + da_ba * h
+            Jbg = Jbg + da_bg * h
+            R, Jg = R1, Jg1
+        out[k] = alpha
+    return out
+
+
+# --------------------------------------------------------------------------- speed
+
+
+def run_speed(args) -> str:
+    root = Path(tempfile.mkdtemp(prefix="bench_gt_"))
+    paths = synthetic.generate_sequence(root, args.sequence, duration_s=args.duration)
+    t_read, recording = best_of(
+        args.repeat, read_sequence, paths.bag, IMUS, "/vicon/helmet", acc_units=ACC_UNITS
+    )
+    imu, vicon = recording.imus[args.imu], recording.vicon
+    gravity = synthetic.load_truth(paths.truth).gravity
+    config = GroundTruthConfig(gravity=gravity)
+    t_whole, gt = best_of(args.repeat, compute_ground_truth, imu, vicon, config)
+    t_cal, cal = best_of(args.repeat, calibrate, imu, vicon, gravity=gravity)
+    t_rest, _ = best_of(args.repeat, compute_ground_truth, imu, vicon, config, cal)
+    n_passes = int(gt.biases.n_iter[gt.valid].max())  # zero bias + re-integrations
+
+    w = gt.windows
+    ba, bg = np.nan_to_num(gt.biases.bias_acc), np.nan_to_num(gt.biases.bias_gyro)
+    acc, gyro = gt.acc, gt.gyro
+    t_ours_mid, ours_mid = best_of(args.repeat, preintegrate, gt.t, acc, gyro, w, ba, bg)
+    t_ours_eul, ours_eul = best_of(
+        args.repeat, preintegrate, gt.t, acc, gyro, w, ba, bg, scheme="euler"
+    )
+    t_gtsam, alpha_gtsam = best_of(1, gtsam_pass, gt.t, acc, gyro, w, ba, bg)
+    t_python, alpha_python = best_of(1, python_pass, gt.t, acc, gyro, w, ba, bg)
+    diff_gtsam = np.abs(alpha_gtsam - ours_eul.alpha).max()
+    diff_python = np.abs(alpha_python - ours_mid.alpha).max()
+
+    rows = [
+        ("read bag (2 IMUs + Vicon, rosbags)", t_read, ""),
+        ("calibrate (calibration.py)", t_cal, ""),
+        ("ground truth with a given calibration", t_rest, ""),
+        ("**whole pipeline** (compute_ground_truth)", t_whole, ""),
+        ("pre-integration pass, ours midpoint", t_ours_mid, "1.0x"),
+        ("pre-integration pass, ours euler", t_ours_eul, f"{t_ours_mid / t_ours_eul:.2f}x"),
+        ("(a) gtsam per-window loop (euler)", t_gtsam, f"ours {t_gtsam / t_ours_eul:.1f}x faster"),
+        ("(b) per-sample Python (midpoint)", t_python, f"ours {t_python / t_ours_mid:.1f}x faster"),
+        (
+            f"pipeline pre-integration work ({n_passes} passes): ours / gtsam",
+            n_passes * t_ours_mid,
+            f"gtsam {n_passes * t_gtsam:.2f} s",
+        ),
+    ]
+    lines = [
+        f"Sequence {args.sequence}, IMU {args.imu}, {args.duration:.0f} s: {len(gt.t)} IMU "
+        f"samples, {len(w)} windows of {config.window_samples} intervals; best of "
+        f"{args.repeat} (baselines: 1 run).",
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"load average {os.getloadavg()[0]:.2f}; numpy {np.__version__}.",
+        "",
+        "| step | time [s] | ratio |",
+        "| --- | ---: | --- |",
+        *[f"| {name} | {sec:.3f} | {ratio} |" for name, sec, ratio in rows],
+        "",
+        f"Same numbers: max |alpha| difference ours-euler vs gtsam {diff_gtsam:.1e} m, "
+        f"ours-midpoint vs per-sample Python {diff_python:.1e} m.",
+    ]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- accuracy
+
+
+def _true_window_bias(gt, truth, imu):
+    stamps = truth[f"{imu}/t_stamp"]
+    idx = np.searchsorted(stamps, gt.t + gt.calibration.time_offset_s - 1e-6)
+    out = []
+    for key in ("bias_acc", "bias_gyro"):
+        cum = np.concatenate([np.zeros((1, 3)), np.cumsum(truth[f"{imu}/{key}"][idx], axis=0)])
+        out.append((cum[gt.windows.stop + 1] - cum[gt.windows.start]) / 101.0)
+    return out
+
+
+def _rms(x, valid):
+    return float(np.sqrt(np.mean(x[valid] ** 2)))
+
+
+def run_accuracy(args) -> str:
+    from scipy.spatial.transform import Rotation
+
+    root = Path(tempfile.mkdtemp(prefix="bench_gt_acc_"))
+    labels = [
+        "| sequence | IMU | twin | scheme | window gyro [rad/s] | window acc [m/s^2] | "
+        "denoised gyro | denoised acc | valid |",
+        "| --- | --- | --- | --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    calib = [
+        "| sequence | IMU | rotation [deg] | time offset [ms] | lever arm [mm] |",
+        "| --- | --- | ---: | ---: | ---: |",
+    ]
+    metric = [
+        "| sequence | IMU | Delta-alpha before [m] | oracle after [m] | oracle reduction | "
+        "true-bias reduction | denoised reduction |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for sequence_id in ("A_w", "A_r", "A_c"):
+        for ideal in (False, True):
+            paths = synthetic.generate_sequence(
+                root, sequence_id, duration_s=args.duration, ideal=ideal
+            )
+            truth = synthetic.load_truth(paths.truth)
+            recording = read_sequence(paths.bag, IMUS, "/vicon/helmet", acc_units=ACC_UNITS)
+            for imu in IMUS:
+                cal = None
+                for scheme in ("euler", "midpoint"):
+                    config = GroundTruthConfig(gravity=truth.gravity, scheme=scheme)
+                    if ideal:  # the noise-free twin isolates the scheme: known calibration
+                        cal = Calibration.from_known(
+                            truth[f"{imu}/R_HI"],
+                            truth[f"{imu}/p_HI"],
+                            float(truth[f"{imu}/clock_offset_s"]),
+                        )
+                    gt = compute_ground_truth(recording.imus[imu], recording.vicon, config, cal)
+                    cal = gt.calibration
+                    ba, bg = _true_window_bias(gt, truth, imu)
+                    v = gt.valid
+                    labels.append(
+                        f"| {sequence_id} | {imu} | {'noise-free' if ideal else 'noisy'} | "
+                        f"{scheme} | {_rms(gt.biases.bias_gyro - bg, v):.1e} | "
+                        f"{_rms(gt.biases.bias_acc - ba, v):.1e} | "
+                        f"{_rms(gt.bias_gyro_denoised - bg, v):.1e} | "
+                        f"{_rms(gt.bias_acc_denoised - ba, v):.1e} | {v.sum()}/{v.size} |"
+                    )
+                    if ideal or scheme != "midpoint":
+                        continue
+                    rot = Rotation.from_matrix(cal.R_HI.T @ truth[f"{imu}/R_HI"]).as_rotvec()
+                    offset_err = abs(cal.time_offset_s - float(truth[f"{imu}/clock_offset_s"]))
+                    calib.append(
+                        f"| {sequence_id} | {imu} | {np.rad2deg(np.linalg.norm(rot)):.3f} | "
+                        f"{1e3 * offset_err:.3f} | "
+                        f"{1e3 * np.linalg.norm(cal.p_HI - truth[f'{imu}/p_HI']):.1f} |"
+                    )
+                    oracle = oracle_report(gt)
+                    true_fix = evaluate_correction(gt, ba, bg)
+                    denoised = evaluate_correction(gt, gt.bias_acc_denoised, gt.bias_gyro_denoised)
+                    metric.append(
+                        f"| {sequence_id} | {imu} | {oracle.alpha_before:.4f} | "
+                        f"{oracle.alpha_after:.4f} | {oracle.alpha_reduction:.3f} | "
+                        f"{true_fix.alpha_reduction:.3f} | {denoised.alpha_reduction:.3f} |"
+                    )
+    return "\n".join(
+        [
+            f"Synthetic twin, {args.duration:.0f} s per sequence, seed 0. RMS error against the "
+            "simulated bias (mean over each window's samples), valid windows only.",
+            "",
+            *labels,
+            "",
+            "Calibration through the pipeline (noisy twin):",
+            "",
+            *calib,
+            "",
+            "Delta-alpha (Eq. 12, midpoint, noisy twin):",
+            "",
+            *metric,
+        ]
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--duration", type=float, default=300.0, help="sequence length [s]")
+    parser.add_argument("--sequence", default="A_w", help="synthetic sequence id (speed)")
+    parser.add_argument("--imu", default="livox", choices=sorted(IMUS), help="IMU (speed)")
+    parser.add_argument("--repeat", type=int, default=3, help="timing repetitions")
+    parser.add_argument("--accuracy", action="store_true", help="accuracy tables instead")
+    args = parser.parse_args()
+    print(run_accuracy(args) if args.accuracy else run_speed(args))
+
+
+if __name__ == "__main__":
+    main()

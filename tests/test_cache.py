@@ -1,0 +1,296 @@
+"""HDF5 cache: schema round trip, keys and invalidation, locking, crash safety, CLI."""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _fixtures import SEED, build_root
+
+from helmetposer_data import __version__, cache, prepare
+from helmetposer_data.bag import BagError, read_sequence
+from helmetposer_data.cache import CacheError, Moments, convert_bag, open_sequence, stale_reason
+from helmetposer_data.groundtruth import GroundTruthConfig, compute_ground_truth
+from helmetposer_data.synthetic import generate_sequence, load_truth
+
+REPO = Path(__file__).resolve().parents[1]
+LIVOX_ONLY = {"livox": "/livox/imu"}
+
+
+@pytest.fixture(scope="session")
+def synthetic_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Root with raw/{A_w,B_r,D_w}.bag and prepared/*.h5 (read-only use)."""
+    return build_root(tmp_path_factory.getbasetemp())
+
+
+def _bag(root: Path, seq: str = "A_w") -> Path:
+    return root / "raw" / f"{seq}.bag"
+
+
+def _h5(root: Path, seq: str = "A_w") -> Path:
+    return root / "prepared" / f"{seq}.h5"
+
+
+def _subprocess_env(**extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    env.update(extra)
+    return env
+
+
+# --------------------------------------------------------------------------- schema
+
+
+def test_round_trip_equals_the_pipeline_and_the_raw_truth(synthetic_root: Path) -> None:
+    seq = open_sequence(_h5(synthetic_root))
+    assert seq.id == "A_w" and set(seq.imus) == {"livox", "vectornav"}
+    recorded = read_sequence(_bag(synthetic_root), cache.DEFAULT_IMU_TOPICS, "/vicon/helmet")
+    truth = load_truth(synthetic_root / "raw" / "A_w.truth.npz")
+    for name, imu in seq.imus.items():
+        gt = compute_ground_truth(recorded.imus[name], recorded.vicon)
+        for field in (
+            "t",
+            "acc",
+            "gyro",
+            "alpha_gt",
+            "beta_gt",
+            "gamma_gt_wxyz",
+            "valid",
+            "bias_acc_denoised",
+            "bias_gyro_denoised",
+        ):
+            np.testing.assert_array_equal(getattr(imu, field), getattr(gt, field), err_msg=field)
+        np.testing.assert_array_equal(imu.bias_acc, gt.biases.bias_acc)
+        np.testing.assert_array_equal(imu.residual_alpha, gt.biases.residual_alpha)
+        np.testing.assert_array_equal(imu.windows.stop, gt.windows.stop)
+        np.testing.assert_array_equal(imu.track.v, gt.track.v)
+        np.testing.assert_array_equal(imu.preint.J_alpha_ba, gt.preint.J_alpha_ba)
+        np.testing.assert_array_equal(imu.calibration.R_HI, gt.calibration.R_HI)
+        assert imu.config == GroundTruthConfig() and imu.report["n_windows"] == imu.n_windows
+        # Raw samples against the simulator's own record (independent of the reader).
+        np.testing.assert_allclose(imu.raw.acc, truth[f"{name}/acc_meas"], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(imu.raw.t, truth[f"{name}/t_stamp"], rtol=0, atol=1e-9)
+        assert imu.acc_unit_detected == str(truth[f"{name}/acc_unit"])
+        # Ground truth of the right IMU: the stored track follows this IMU's true position.
+        t_true = truth[f"{name}/t_true"]
+        p_true = np.stack([np.interp(imu.t, t_true, truth[f"{name}/p_WI"][:, i]) for i in range(3)])
+        ok = imu.track.valid
+        assert np.max(np.abs(imu.track.p[ok] - p_true.T[ok])) < 0.01
+    assert seq.vicon.t.shape[0] == truth["vicon/t_true"].shape[0]
+    np.testing.assert_allclose(seq.vicon.p, truth["vicon/p_WH_meas"], atol=1e-9)
+
+
+def test_file_attributes_carry_the_key(synthetic_root: Path) -> None:
+    seq = open_sequence(_h5(synthetic_root))
+    a = seq.attrs
+    sha = hashlib.sha256(_bag(synthetic_root).read_bytes()).hexdigest()
+    assert a["source_bag_sha256"] == sha
+    assert a["package_version"] == __version__ and a["schema_version"] == cache.SCHEMA_VERSION
+    assert a["config_fingerprint"] == GroundTruthConfig().fingerprint()
+    assert a["cache_key"] == cache.cache_key(sha, GroundTruthConfig())
+    assert dt.datetime.fromisoformat(a["created"]).tzinfo is not None
+    assert seq.config == GroundTruthConfig()
+    moments = seq.imu("livox").moments
+    assert set(moments) == {"imu", "bias_window", "bias_denoised"}
+    assert moments["bias_window"].count == int(seq.imu("livox").valid.sum())
+    assert seq.imu("VN-100") is seq.imus["vectornav"]
+    with pytest.raises(CacheError, match="has no IMU 'xsens'"):
+        seq.imu("xsens")
+
+
+def test_moments_combine_like_numpy() -> None:
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(3, 2, (500, 6)), rng.normal(-1, 5, (300, 6))
+    both = Moments.of(a).combine(Moments.of(b))
+    ref = np.vstack([a, b])
+    assert both.count == 800
+    np.testing.assert_allclose(both.mean, ref.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(both.std, ref.std(axis=0), rtol=1e-12)
+
+
+# --------------------------------------------------------------------------- invalidation
+
+
+def test_a_changed_setting_is_refused_then_rebuilt(synthetic_root: Path, tmp_path: Path) -> None:
+    bag, out = _bag(synthetic_root), tmp_path / "A_w.h5"
+    shutil.copy2(_h5(synthetic_root), out)
+    before = open_sequence(out).attrs["build_id"]
+    other = GroundTruthConfig(max_gap_s=0.2)
+    with pytest.raises(CacheError, match=r"max_gap_s: 0\.1 -> 0\.2.*--force"):
+        open_sequence(out, config=other)
+    assert "max_gap_s" in stale_reason(out, bag_path=bag, config=other)
+    assert stale_reason(out, bag_path=bag, config=GroundTruthConfig()) is None
+    convert_bag(bag, out, config=GroundTruthConfig())  # up to date: kept
+    assert open_sequence(out).attrs["build_id"] == before
+    convert_bag(bag, out, config=other, imu_topics=LIVOX_ONLY)
+    rebuilt = open_sequence(out, config=other)
+    assert rebuilt.attrs["build_id"] != before and set(rebuilt.imus) == {"livox"}
+    assert rebuilt.imu("livox").config.max_gap_s == 0.2
+
+
+def test_another_package_version_or_bag_is_never_used(
+    synthetic_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "A_w.h5"
+    shutil.copy2(_h5(synthetic_root), out)
+    monkeypatch.setattr(cache, "__version__", "99.0")
+    with pytest.raises(CacheError, match=r"built by helmetposer-data 0\.1\.0, this is 99\.0"):
+        open_sequence(out)
+    monkeypatch.undo()
+    with pytest.raises(CacheError, match="another bag"):
+        open_sequence(out, bag_sha256="0" * 64)
+    bag = tmp_path / "A_w.bag"
+    generate_sequence(tmp_path, "A_w", duration_s=30, seed=SEED + 1)  # same name, new content
+    assert "changed" in stale_reason(out, bag_path=bag, config=GroundTruthConfig())
+    convert_bag(bag, out, imu_topics=LIVOX_ONLY)
+    new_sha = hashlib.sha256(bag.read_bytes()).hexdigest()
+    assert open_sequence(out, bag_sha256=new_sha).attrs["source_bag_sha256"] == new_sha
+
+
+def test_a_corrupt_file_is_reported_and_rebuilt(synthetic_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "A_w.h5"
+    out.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
+    with pytest.raises(CacheError, match="not a readable HDF5 cache"):
+        open_sequence(out)
+    convert_bag(_bag(synthetic_root), out, imu_topics=LIVOX_ONLY)
+    assert open_sequence(out).imu("livox").n_windows > 0
+    with pytest.raises(CacheError, match="no such cache file"):
+        open_sequence(tmp_path / "nothing.h5")
+    with pytest.raises(CacheError, match="no such bag file"):
+        convert_bag(tmp_path / "nothing.bag", tmp_path / "x.h5")
+
+
+def test_own_topic_names(tmp_path: Path) -> None:
+    topics = {"livox": "/my/imu", "vectornav": "/other/imu", "vicon": "/mocap/helmet"}
+    paths = generate_sequence(tmp_path, "C_c", duration_s=30, seed=1, topics=topics)
+    with pytest.raises(BagError, match="/livox/imu"):
+        convert_bag(paths.bag, tmp_path / "default_topics.h5")
+    assert not (tmp_path / "default_topics.h5").exists()
+    out = convert_bag(
+        paths.bag,
+        tmp_path / "mine.h5",
+        sequence_id="my_run",
+        imu_topics={"helmet": "/my/imu"},
+        vicon_topic="/mocap/helmet",
+    )
+    seq = open_sequence(out)
+    assert seq.id == "my_run" and seq.imu("helmet").topic == "/my/imu"
+    assert seq.imu("helmet").acc_unit_detected == "g"
+
+
+# --------------------------------------------------------------------------- concurrency
+
+
+_CONVERT_SCRIPT = """
+import logging, sys, time, pathlib
+logging.basicConfig(level=logging.INFO, stream=sys.stdout, format="%(name)s %(message)s")
+from helmetposer_data.cache import convert_bag
+go = pathlib.Path(sys.argv[3])
+while not go.exists():
+    time.sleep(0.005)
+convert_bag(sys.argv[1], sys.argv[2], imu_topics={"livox": "/livox/imu"})
+print("finished")
+"""
+
+
+def test_four_processes_convert_once(synthetic_root: Path, tmp_path: Path) -> None:
+    out, go = tmp_path / "out" / "B_r.h5", tmp_path / "go"
+    args = [
+        sys.executable,
+        "-c",
+        _CONVERT_SCRIPT,
+        str(_bag(synthetic_root, "B_r")),
+        str(out),
+        str(go),
+    ]
+    procs = [
+        subprocess.Popen(
+            args, env=_subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        for _ in range(4)
+    ]
+    time.sleep(0.5)
+    go.touch()
+    outputs = [p.communicate(timeout=120)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0, 0], outputs
+    assert sum(o.count("helmetposer_data.cache converting") for o in outputs) == 1, outputs
+    assert sorted(p.name for p in out.parent.iterdir()) == ["B_r.h5", "B_r.h5.lock"]
+    got = open_sequence(out).imu("livox")
+    ref = open_sequence(_h5(synthetic_root, "B_r")).imu("livox")
+    np.testing.assert_array_equal(got.bias_acc, ref.bias_acc)
+    np.testing.assert_array_equal(got.acc, ref.acc)
+
+
+@pytest.mark.parametrize("with_previous_file", [False, True])
+def test_a_killed_writer_leaves_no_corrupt_cache(
+    synthetic_root: Path, tmp_path: Path, with_previous_file: bool
+) -> None:
+    bag, out = _bag(synthetic_root, "D_w"), tmp_path / "D_w.h5"
+    if with_previous_file:
+        shutil.copy2(_h5(synthetic_root, "D_w"), out)
+    before = out.read_bytes() if with_previous_file else None
+    script = (
+        "import sys; from helmetposer_data.cache import convert_bag; "
+        "convert_bag(sys.argv[1], sys.argv[2], imu_topics={'livox': '/livox/imu'}, force=True)"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script, str(bag), str(out)],
+        timeout=120,
+        env=_subprocess_env(**{cache.CRASH_HOOK_ENV: "kill"}),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    stale = list(tmp_path.glob(".D_w.h5.tmp-*"))
+    assert len(stale) == 1  # the half-written temporary file, never renamed into place
+    if with_previous_file:
+        assert out.read_bytes() == before
+        assert open_sequence(out).imu("livox").n_windows > 0
+    else:
+        assert not out.exists()
+        with pytest.raises(CacheError, match="no such cache file"):
+            open_sequence(out)
+    convert_bag(bag, out, imu_topics=LIVOX_ONLY)
+    assert not list(tmp_path.glob(".D_w.h5.tmp-*"))
+    assert open_sequence(out).imu("livox").n_windows > 0
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def test_prepare_cli_root_and_bag(synthetic_root: Path, tmp_path: Path, capsys) -> None:
+    root = tmp_path / "root"
+    (root / "raw").mkdir(parents=True)
+    shutil.copy2(_bag(synthetic_root, "D_w"), root / "raw" / "D_w.bag")
+    shutil.copy2(_h5(synthetic_root, "D_w"), tmp_path / "D_w.h5")
+    (root / "prepared").mkdir()
+    shutil.copy2(_h5(synthetic_root, "D_w"), root / "prepared" / "D_w.h5")
+    assert prepare.main(["--root", str(root), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "D_w  livox:" in printed and "vectornav:" in printed and "invalid" in printed
+    assert "prepared 1/1 sequences" in printed
+    assert prepare.main(["--root", str(root), "--sequences", "A_w", "--quiet"]) == 1
+    assert "python -m helmetposer_data.download --root" in capsys.readouterr().err
+    code = prepare.main(
+        [
+            "--bag",
+            str(_bag(synthetic_root, "D_w")),
+            "--out",
+            str(tmp_path / "D_w.h5"),
+            "--imu-topic",
+            "livox=/livox/imu",
+        ]
+    )
+    assert code == 0 and open_sequence(tmp_path / "D_w.h5").imus.keys() == {"livox"}
+    assert "rot. residual" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        prepare.main(["--bag", "x.bag"])
