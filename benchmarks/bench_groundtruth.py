@@ -133,9 +133,15 @@ def run_speed(args) -> str:
     imu, vicon = recording.imus[args.imu], recording.vicon
     gravity = synthetic.load_truth(paths.truth).gravity
     config = GroundTruthConfig(gravity=gravity)
-    t_whole, gt = best_of(args.repeat, compute_ground_truth, imu, vicon, config)
-    t_cal, cal = best_of(args.repeat, calibrate, imu, vicon, gravity=gravity)
-    t_rest, _ = best_of(args.repeat, compute_ground_truth, imu, vicon, config, cal)
+    # Interleaved repetitions, so that a change of machine load hits all three alike.
+    whole, cal_times, rest = [], [], []
+    for _ in range(args.repeat):
+        sec, gt = best_of(1, compute_ground_truth, imu, vicon, config)
+        whole.append(sec)
+        sec, cal = best_of(1, calibrate, imu, vicon, gravity=gravity)
+        cal_times.append(sec)
+        rest.append(best_of(1, compute_ground_truth, imu, vicon, config, cal)[0])
+    t_whole, t_cal, t_rest = min(whole), min(cal_times), min(rest)
     n_passes = int(gt.biases.n_iter[gt.valid].max())  # zero bias + re-integrations
 
     w = gt.windows

@@ -96,10 +96,11 @@ def test_solver_recovers_the_bias_that_gtsam_integrated_exactly():
     )
     fit = solve_window_biases(t, acc, gyro, windows, deltas, scheme="euler", max_iterations=8)
     assert fit.converged.all()
-    assert (fit.n_iter <= 5).all()
+    assert (fit.n_iter <= 3).all()
     np.testing.assert_allclose(fit.bias_gyro, true_bg, atol=1e-10)
     np.testing.assert_allclose(fit.bias_acc, true_ba, atol=1e-8)
-    assert fit.residual_alpha.max() < 1e-10 and fit.residual_gamma.max() < 1e-10
+    # Residuals are predicted to first order in the last update: exact to ~1e-9 here.
+    assert fit.residual_alpha.max() < 1e-8 and fit.residual_gamma.max() < 1e-8
     assert (fit.cond > 1).all() and (fit.cond < 10).all()
 
 
