@@ -404,16 +404,10 @@ def _coarse_offset(
     gyro_norm = np.interp(grid, t, np.linalg.norm(gyro, axis=1))
     extended = np.arange(-lags, grid.size + lags) * step + t[0]
     rate_norm = np.linalg.norm(spline.body_rate(extended), axis=1)
-    corr = np.full(2 * lags + 1, -1.0)
-    n = grid.size
-    for i, j in enumerate(range(-lags, lags + 1)):
-        # Vicon time = stamp - offset: offset j*step reads the Vicon array j samples earlier.
-        w = rate_norm[lags - j : lags - j + n]
-        ok = np.isfinite(w)
-        if ok.sum() < 100:
-            continue
-        g, w = gyro_norm[ok] - gyro_norm[ok].mean(), w[ok] - w[ok].mean()
-        corr[i] = np.dot(g, w) / np.sqrt(np.dot(g, g) * np.dot(w, w) + 1e-300)
+    # Row i holds the Vicon norms for offset (i - lags) * step: Vicon time = stamp - offset,
+    # so a positive offset reads the Vicon array that many samples earlier.
+    windows = np.lib.stride_tricks.sliding_window_view(rate_norm, grid.size)[::-1]
+    corr = _masked_correlation(gyro_norm, windows)
     k = int(np.argmax(corr))
     peak = float(corr[k])
     if peak < MIN_CORRELATION:
@@ -431,6 +425,22 @@ def _coarse_offset(
     denom = y0 - 2 * y1 + y2
     shift = 0.5 * (y0 - y2) / denom if denom < 0 else 0.0
     return float((k - lags + shift) * step), peak
+
+
+def _masked_correlation(g: np.ndarray, windows: np.ndarray) -> np.ndarray:
+    """Pearson correlation of ``g`` with each row of ``windows`` over the rows' finite entries."""
+    ok = np.isfinite(windows)
+    w = np.where(ok, windows, 0.0)
+    gm = np.where(ok, g[None, :], 0.0)
+    n = ok.sum(axis=1)
+    n_safe = np.maximum(n, 1)
+    sg, sw = gm.sum(axis=1), w.sum(axis=1)
+    cov = np.einsum("ij,ij->i", gm, w) - sg * sw / n_safe
+    var_g = np.einsum("ij,ij->i", gm, gm) - sg**2 / n_safe
+    var_w = np.einsum("ij,ij->i", w, w) - sw**2 / n_safe
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.sqrt(var_g * var_w)
+    return np.where((n >= 100) & np.isfinite(corr), corr, -1.0)
 
 
 def _centred_procrustes(rates: np.ndarray, gyro: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
