@@ -45,6 +45,7 @@ from helmetposer_data.interpolation import (
     DEFAULT_SMOOTHING_HZ,
     InterpolationError,
     PoseTrack,
+    Smoothing,
     interpolate_vicon,
     transform_track,
 )
@@ -91,9 +92,10 @@ class GroundTruthConfig:
         estimate_lever_arm: Estimate the IMU lever arm during calibration.
         max_iterations: Re-integrations of the per-window bias solver.
         denoise_timescale_s: Gaussian timescale (sigma) of the denoised bias track [s].
-        vicon_smoothing_hz: Half-gain frequency of the Vicon smoothing spline used for the
-            ground truth [Hz]; None for the interpolating spline. (Calibration keeps its own
-            default smoothing.)
+        vicon_smoothing_hz: Low-pass cutoffs of the Vicon smoothing used for the ground truth
+            [Hz]: one value, or a (positions, rotations) pair; None for no smoothing (the
+            interpolating spline). Calibration keeps its own default smoothing, which its
+            lever-arm estimate needs.
         max_offset_s: Search range of the IMU-Vicon clock offset [s].
     """
 
@@ -104,7 +106,7 @@ class GroundTruthConfig:
     estimate_lever_arm: bool = True
     max_iterations: int = 5
     denoise_timescale_s: float = DEFAULT_DENOISE_TIMESCALE_S
-    vicon_smoothing_hz: float | None = DEFAULT_SMOOTHING_HZ
+    vicon_smoothing_hz: Smoothing = DEFAULT_SMOOTHING_HZ
     max_offset_s: float = 0.05
 
     def __post_init__(self) -> None:
@@ -137,7 +139,10 @@ class GroundTruthConfig:
                 f"unknown GroundTruthConfig keys {sorted(unknown)}; "
                 f"valid keys: {sorted(cls.__dataclass_fields__)}"
             )
-        return cls(**data)
+        fields = dict(data)
+        if isinstance(fields.get("vicon_smoothing_hz"), list):  # JSON turns tuples into lists
+            fields["vicon_smoothing_hz"] = tuple(fields["vicon_smoothing_hz"])
+        return cls(**fields)
 
     def fingerprint(self) -> str:
         """Stable 16-hex-digit hash of the settings and the pipeline version (cache key)."""
