@@ -14,6 +14,9 @@ Usage:
     python benchmarks/bench_dataset.py                       # full: 30 x 300 s (minutes)
     python benchmarks/bench_dataset.py --sequences 4 --duration 60   # quick
     python benchmarks/bench_dataset.py --root /tmp/hp_bench --skip-prepare  # reuse a root
+
+With ``--root`` the simulated bags are kept and reused by the next run (same duration!);
+the prepare step is always timed with ``force=True`` unless ``--skip-prepare``.
 """
 
 from __future__ import annotations
@@ -83,7 +86,9 @@ def _loader_rate(ds: Dataset, workers: int, epochs: int = 3) -> float:
 
 def _prepare(root: Path, ids: list[str], duration: float, workers: int) -> dict[str, float]:
     started = time.perf_counter()
-    generate_dataset(root / "raw", ids, duration_s=duration, workers=workers)
+    missing = [s for s in ids if not (root / "raw" / f"{s}.bag").exists()]
+    if missing:  # bags of an earlier run with the same --root are reused
+        generate_dataset(root / "raw", missing, duration_s=duration, workers=workers)
     generated = time.perf_counter() - started
     started = time.perf_counter()
     results = prepare_root(root, ids, workers=workers, force=True, progress=True)

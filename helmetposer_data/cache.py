@@ -64,6 +64,7 @@ __all__ = [
     "open_sequence",
     "read_arrays",
     "read_moments",
+    "resolve_acc_units",
     "stale_reason",
 ]
 
@@ -80,7 +81,6 @@ DEFAULT_VICON_TOPIC = registry.VICON.topic
 #: written into the temporary file (``os._exit`` / SIGKILL), to prove crash safety.
 CRASH_HOOK_ENV = "HELMETPOSER_CACHE_TEST_CRASH"
 
-_COMPRESS_MIN_SIZE = 4096
 _LOCK_NOTICE_S = 5.0
 
 
@@ -318,8 +318,37 @@ def _calibration_digest(calibration: Mapping[str, Any] | None) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _topics_json(imu_topics: Mapping[str, str], vicon_topic: str) -> str:
-    return json.dumps({"imu": dict(sorted(imu_topics.items())), "vicon": vicon_topic})
+def resolve_acc_units(
+    imu_topics: Mapping[str, str], acc_units: Mapping[str, str] | None = None
+) -> dict[str, str]:
+    """Acceleration unit to read each IMU in (``"g"``, ``"m/s^2"`` or ``"auto"``).
+
+    An IMU whose name and topic are a HelmetPoser IMU's (``livox`` on ``/livox/imu``,
+    ``vectornav`` on ``/vectorNAV/IMU``) is read in the unit the registry declares; any
+    other is detected (``"auto"``). ``acc_units`` overrides both.
+    """
+    units = {}
+    for name, topic in imu_topics.items():
+        known = registry.IMUS.get(name)
+        units[name] = known.acc_unit_recorded if known and known.topic == topic else "auto"
+    unknown = sorted(set(acc_units or {}) - set(imu_topics))
+    if unknown:
+        raise CacheError(f"acc_units names {unknown}, which are not in imu_topics {imu_topics}")
+    units.update(acc_units or {})
+    return units
+
+
+def _topics_json(
+    imu_topics: Mapping[str, str], vicon_topic: str, acc_units: Mapping[str, str] | None = None
+) -> str:
+    units = resolve_acc_units(imu_topics, acc_units)
+    return json.dumps(
+        {
+            "imu": dict(sorted(imu_topics.items())),
+            "vicon": vicon_topic,
+            "acc_units": dict(sorted(units.items())),
+        }
+    )
 
 
 def cache_key(
@@ -329,11 +358,13 @@ def cache_key(
     imu_topics: Mapping[str, str] | None = None,
     vicon_topic: str = DEFAULT_VICON_TOPIC,
     calibration: Mapping[str, Any] | None = None,
+    acc_units: Mapping[str, str] | None = None,
 ) -> str:
     """The key a cache file must carry to be used.
 
     It hashes the package version, :data:`SCHEMA_VERSION`, the ground-truth settings
-    fingerprint, the topics, user-given calibrations and the source bag sha256.
+    fingerprint, the topics and acceleration units, user-given calibrations and the source
+    bag sha256.
 
     Returns:
         A 16-hex-digit key.
@@ -343,7 +374,7 @@ def cache_key(
         "package_version": __version__,
         "schema_version": SCHEMA_VERSION,
         "config_fingerprint": config.fingerprint(),
-        "topics": _topics_json(topics, vicon_topic),
+        "topics": _topics_json(topics, vicon_topic, acc_units),
         "calibration": _calibration_digest(calibration),
         "bag_sha256": bag_sha256,
     }
@@ -351,8 +382,7 @@ def cache_key(
 
 
 def _config_from_json(text: str) -> GroundTruthConfig:
-    """Settings stored in a file; keys this version does not know are dropped (the
-    fingerprint then differs, so the file counts as stale)."""  # noqa: D205, D209
+    """Settings stored in a file (unknown keys dropped: the fingerprint then differs)."""
     data = json.loads(text)
     names = {f.name for f in dataclasses.fields(GroundTruthConfig)}
     known = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in names}
@@ -399,7 +429,7 @@ def _key_mismatch(
     stored_fp = attrs.get("config_fingerprint")
     try:
         check = config or _config_from_json(attrs["config_json"])
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         return f"its ground-truth settings cannot be read ({exc})"
     if check.fingerprint() != stored_fp:
         return (
@@ -433,6 +463,7 @@ def stale_reason(
     imu_topics: Mapping[str, str] | None = None,
     vicon_topic: str | None = None,
     calibration: Mapping[str, Any] | None = None,
+    acc_units: Mapping[str, str] | None = None,
 ) -> str | None:
     """Why the cache at ``path`` may not be used (None when it is fresh).
 
@@ -445,6 +476,8 @@ def stale_reason(
         imu_topics: Expected IMU topics (None: not checked).
         vicon_topic: Expected Vicon topic (with ``imu_topics``).
         calibration: Expected user-given calibration (None: not checked).
+        acc_units: Explicit acceleration units (with ``imu_topics``; see
+            :func:`resolve_acc_units`).
     """
     path = Path(path)
     if not path.exists():
@@ -455,7 +488,7 @@ def stale_reason(
         return str(exc)
     topics = None
     if imu_topics is not None:
-        topics = _topics_json(imu_topics, vicon_topic or DEFAULT_VICON_TOPIC)
+        topics = _topics_json(imu_topics, vicon_topic or DEFAULT_VICON_TOPIC, acc_units)
     digest = None if calibration is None else _calibration_digest(calibration)
     reason = _key_mismatch(attrs, config=config, topics_json=topics, calibration_digest=digest)
     if reason or bag_path is None or not Path(bag_path).is_file():
@@ -496,17 +529,11 @@ def _dump(value: Any) -> str:
     return json.dumps(_jsonable(value), sort_keys=True)
 
 
-def _dataset_options(array: np.ndarray) -> dict[str, Any]:
-    if array.size >= _COMPRESS_MIN_SIZE and array.dtype != np.bool_:
-        return {"compression": "gzip", "compression_opts": 1, "shuffle": True}
-    return {}
-
-
 def _write_array(group: h5py.Group, name: str, value: Any) -> None:
     array = np.asarray(value)
     if name in group:
         raise CacheError(f"internal: dataset {group.name}/{name} written twice")
-    group.create_dataset(name, data=array, **_dataset_options(array))
+    group.create_dataset(name, data=array)
 
 
 def _write_dataclass(group: h5py.Group, obj: Any) -> None:
@@ -615,10 +642,11 @@ class _Source:
     vicon_topic: str
     config: GroundTruthConfig
     calibration: dict[str, Any] | None
+    acc_units: dict[str, str]
 
     @property
     def topics_json(self) -> str:
-        return _topics_json(self.imu_topics, self.vicon_topic)
+        return _topics_json(self.imu_topics, self.vicon_topic, self.acc_units)
 
     @property
     def calibration_digest(self) -> str:
@@ -646,6 +674,7 @@ def _root_attrs(source: _Source, sha: str) -> dict[str, Any]:
             imu_topics=source.imu_topics,
             vicon_topic=source.vicon_topic,
             calibration=source.calibration,
+            acc_units=source.acc_units,
         ),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "build_id": uuid.uuid4().hex,
@@ -655,7 +684,9 @@ def _root_attrs(source: _Source, sha: str) -> dict[str, Any]:
 def _compute(source: _Source) -> tuple[Any, dict[str, GroundTruth]]:
     from helmetposer_data.bag import read_sequence
 
-    recorded = read_sequence(source.bag_path, source.imu_topics, source.vicon_topic)
+    recorded = read_sequence(
+        source.bag_path, source.imu_topics, source.vicon_topic, acc_units=source.acc_units
+    )
     truths = {}
     for name in source.imu_topics:
         given = (source.calibration or {}).get(name)
@@ -744,6 +775,7 @@ def convert_bag(
     vicon_topic: str = DEFAULT_VICON_TOPIC,
     config: GroundTruthConfig | None = None,
     calibration: Mapping[str, Any] | None = None,
+    acc_units: Mapping[str, str] | None = None,
     force: bool = False,
 ) -> Path:
     """Convert a bag into an HDF5 cache (or keep the existing one when its key matches).
@@ -763,6 +795,9 @@ def convert_bag(
         config: Ground-truth settings (default :class:`GroundTruthConfig`).
         calibration: IMU name -> a given :class:`~helmetposer_data.calibration.Calibration`
             instead of estimating it.
+        acc_units: IMU name -> ``"g"``, ``"m/s^2"`` or ``"auto"``: the unit of
+            ``linear_acceleration`` in the bag. Default: the registry's unit for the
+            HelmetPoser IMUs on their own topics, detection for any other.
         force: Rebuild even when the existing file is up to date.
 
     Returns:
@@ -787,6 +822,7 @@ def convert_bag(
         vicon_topic,
         config or GroundTruthConfig(),
         dict(calibration) if calibration else None,
+        resolve_acc_units(topics, acc_units),
     )
 
     def fresh() -> bool:
@@ -797,6 +833,7 @@ def convert_bag(
             imu_topics=topics,
             vicon_topic=vicon_topic,
             calibration=source.calibration or {},
+            acc_units=source.acc_units,
         )
         if reason and out.exists():
             logger.info("rebuilding %s: %s", out, reason)

@@ -227,7 +227,8 @@ class HelmetPoserDataset(Dataset):
         sample: ``"lstm"``, ``"transformer"`` or ``"window"``.
         window_samples: ``w``: IMU samples per step (the last w of each window; paper: 10).
         history: Steps per sample (default 32 for lstm, 100 for transformer).
-        stride: Steps between sample starts (default 16 for lstm, 100 for transformer).
+        stride: Steps between sample starts (default: half the history for lstm, 50 %
+            overlap; the history for transformer, no overlap).
         target: ``"both"`` (6 channels), ``"acc"`` or ``"gyro"`` (3 channels).
         label: ``"window"`` (the paper's per-window bias, Eq. 10) or ``"denoised"`` (the
             denoised bias track).

@@ -20,7 +20,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import os
 import sys
@@ -91,8 +90,11 @@ def find_raw_sequences(root: str | os.PathLike[str]) -> list[str]:
 
 
 def summarize(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
-    """Per IMU: ``windows``, ``invalid``, ``rotation_residual_deg``, ``time_offset_ms``,
-    ``lever_arm_cm`` (norm), ``quality`` and the mean ground-truth biases."""  # noqa: D205, D209
+    """Windows, invalid windows, calibration figures and mean biases per IMU of a file.
+
+    Keys per IMU: ``windows``, ``invalid``, ``rotation_residual_deg``, ``time_offset_ms``,
+    ``lever_arm_cm`` (norm of ``p_HI``), ``quality``, ``mean_bias_acc``, ``mean_bias_gyro``.
+    """
     seq = open_sequence(path)
     out: dict[str, dict[str, Any]] = {}
     for name, imu in seq.imus.items():
@@ -131,6 +133,7 @@ def prepare_bag(
     imu_topics: Mapping[str, str] | None = None,
     vicon_topic: str = DEFAULT_VICON_TOPIC,
     config: GroundTruthConfig | None = None,
+    acc_units: Mapping[str, str] | None = None,
     force: bool = False,
 ) -> PrepareResult:
     """Convert one bag (see :func:`~helmetposer_data.cache.convert_bag`) and summarise it.
@@ -138,7 +141,7 @@ def prepare_bag(
     Errors are caught and returned in :attr:`PrepareResult.error` so a batch goes on.
     """
     started = time.perf_counter()
-    name = sequence_id or Path(bag_path).stem
+    name = sequence_id or _default_id(Path(bag_path))
     try:
         path = convert_bag(
             bag_path,
@@ -147,6 +150,7 @@ def prepare_bag(
             imu_topics=imu_topics,
             vicon_topic=vicon_topic,
             config=config,
+            acc_units=acc_units,
             force=force,
         )
         summary = summarize(path)
@@ -155,9 +159,15 @@ def prepare_bag(
     return PrepareResult(name, path, time.perf_counter() - started, summary)
 
 
-def _prepare_job(args: tuple[str, str, dict[str, Any] | None, bool]) -> PrepareResult:
-    root, sequence_id, config_dict, force = args
-    config = GroundTruthConfig(**config_dict) if config_dict is not None else None
+def _default_id(bag_path: Path) -> str:
+    try:
+        return registry.parse_sequence(bag_path.stem).id
+    except registry.RegistryError:
+        return bag_path.stem
+
+
+def _prepare_job(args: tuple[str, str, GroundTruthConfig | None, bool]) -> PrepareResult:
+    root, sequence_id, config, force = args
     return prepare_bag(
         _raw_bag_path(root, sequence_id),
         prepared_path(root, sequence_id),
@@ -218,8 +228,7 @@ def prepare_root(
 
     root = Path(root).expanduser()
     ids = _selected(root, sequences)
-    config_dict = None if config is None else dataclasses.asdict(config)
-    jobs = [(str(root), s, config_dict, force) for s in ids]
+    jobs = [(str(root), s, config, force) for s in ids]
     bar = tqdm(total=len(jobs), desc="prepare", unit="seq", disable=not progress)
     results: dict[str, PrepareResult] = {}
     try:
@@ -239,18 +248,16 @@ def prepare_root(
     return [results[s] for s in ids]
 
 
-def _parse_topics(values: Sequence[str] | None) -> dict[str, str] | None:
-    if not values:
-        return None
-    topics: dict[str, str] = {}
-    for value in values:
-        name, sep, topic = value.partition("=")
-        if not sep or not name or not topic:
+def _parse_pairs(values: Sequence[str] | None, option: str, example: str) -> dict[str, str]:
+    pairs: dict[str, str] = {}
+    for value in values or ():
+        name, sep, item = value.partition("=")
+        if not sep or not name.strip() or not item.strip():
             raise argparse.ArgumentTypeError(
-                f"--imu-topic {value!r}: write NAME=/topic, e.g. livox=/my/imu"
+                f"{option} {value!r}: write NAME=VALUE, e.g. {example}"
             )
-        topics[name.strip()] = topic.strip()
-    return topics
+        pairs[name.strip()] = item.strip()
+    return pairs
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -278,6 +285,13 @@ def _build_parser() -> argparse.ArgumentParser:
         help="IMU name and topic; repeat per IMU (default: livox and vectornav)",
     )
     single.add_argument(
+        "--acc-unit",
+        action="append",
+        metavar="NAME=UNIT",
+        help="unit of an IMU's acceleration in the bag: g, m/s^2 or auto (default: auto, "
+        "except the HelmetPoser IMUs on their own topics)",
+    )
+    single.add_argument(
         "--vicon-topic",
         default=DEFAULT_VICON_TOPIC,
         help=f"helmet pose topic (default {DEFAULT_VICON_TOPIC})",
@@ -292,7 +306,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _config_from_args(args: argparse.Namespace) -> GroundTruthConfig | None:
-    overrides = {}
+    overrides: dict[str, Any] = {}
     if args.gravity is not None:
         overrides["gravity"] = args.gravity
     if args.window_samples is not None:
@@ -308,14 +322,39 @@ def _report(results: Sequence[PrepareResult]) -> int:
             print(f"{result.sequence_id}  FAILED: {result.error}", file=sys.stderr)
         else:
             print(_format_summary(result.sequence_id, result.summary))
-    ok = len(results) - failed
-    total_windows = sum(s["windows"] for r in results for s in r.summary.values())
-    total_invalid = sum(s["invalid"] for r in results for s in r.summary.values())
+    windows = sum(s["windows"] for r in results for s in r.summary.values())
+    invalid = sum(s["invalid"] for r in results for s in r.summary.values())
     print(
-        f"prepared {ok}/{len(results)} sequences: {total_windows} windows "
-        f"({total_invalid} invalid) over all IMUs"
+        f"prepared {len(results) - failed}/{len(results)} sequences: {windows} windows "
+        f"({invalid} invalid) over all IMUs"
     )
     return 1 if failed else 0
+
+
+def _run(args: argparse.Namespace) -> list[PrepareResult]:
+    config = _config_from_args(args)
+    if args.bag is None:
+        return prepare_root(
+            args.root,
+            args.sequences,
+            workers=args.workers,
+            force=args.force,
+            config=config,
+            progress=not args.quiet,
+        )
+    topics = _parse_pairs(args.imu_topic, "--imu-topic", "livox=/my/imu") or DEFAULT_IMU_TOPICS
+    units = _parse_pairs(args.acc_unit, "--acc-unit", "livox=g") or None
+    result = prepare_bag(
+        args.bag,
+        args.out,
+        sequence_id=args.sequence_id,
+        imu_topics=topics,
+        vicon_topic=args.vicon_topic,
+        config=config,
+        acc_units=units,
+        force=args.force,
+    )
+    return [result]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -330,32 +369,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("give either --root DIR or --bag FILE --out FILE")
     if args.bag is not None and args.out is None:
         parser.error("--bag needs --out FILE (the .h5 to write)")
-    if args.root is not None and (args.out or args.imu_topic or args.sequence_id):
-        parser.error("--out/--imu-topic/--sequence-id go with --bag, not --root")
+    if args.root is not None and (args.out or args.imu_topic or args.sequence_id or args.acc_unit):
+        parser.error("--out/--imu-topic/--acc-unit/--sequence-id go with --bag, not --root")
     try:
-        config = _config_from_args(args)
-        if args.bag is not None:
-            topics = _parse_topics(args.imu_topic)
-            results = [
-                prepare_bag(
-                    args.bag,
-                    args.out,
-                    sequence_id=args.sequence_id,
-                    imu_topics=topics or DEFAULT_IMU_TOPICS,
-                    vicon_topic=args.vicon_topic,
-                    config=config,
-                    force=args.force,
-                )
-            ]
-        else:
-            results = prepare_root(
-                args.root,
-                args.sequences,
-                workers=args.workers,
-                force=args.force,
-                config=config,
-                progress=not args.quiet,
-            )
+        results = _run(args)
     except (argparse.ArgumentTypeError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

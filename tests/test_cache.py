@@ -129,6 +129,11 @@ def test_a_changed_setting_is_refused_then_rebuilt(synthetic_root: Path, tmp_pat
         open_sequence(out, config=other)
     assert "max_gap_s" in stale_reason(out, bag_path=bag, config=other)
     assert stale_reason(out, bag_path=bag, config=GroundTruthConfig()) is None
+    topics = cache.DEFAULT_IMU_TOPICS
+    assert stale_reason(out, config=GroundTruthConfig(), imu_topics=topics) is None
+    assert "topics differ" in stale_reason(
+        out, config=GroundTruthConfig(), imu_topics=topics, acc_units={"livox": "m/s^2"}
+    )
     convert_bag(bag, out, config=GroundTruthConfig())  # up to date: kept
     assert open_sequence(out).attrs["build_id"] == before
     convert_bag(bag, out, config=other, imu_topics=LIVOX_ONLY)
