@@ -5,8 +5,8 @@ stamps and record stamps in float64 seconds, acceleration in m/s^2, angular rate
 Vicon position and a unit quaternion in scalar-first order (``q_wxyz``).
 
 Fast path: ROS1 bags are parsed here: index records with ``np.frombuffer``, each chunk
-decompressed once (bz2/lz4 by a few threads), chunks without a wanted topic skipped,
-message records located with vectorized offset arithmetic. Fixed-layout messages are
+decompressed once, chunks without a wanted topic skipped, message records located with
+vectorized offset arithmetic. Fixed-layout messages are
 then decoded with numpy over the raw chunk buffers: no Python object per message. The
 layout of a type is compiled once from the message definition the bag carries (so custom
 types such as ``vicon/Subject`` are fast too) and fields are found by name. Types whose
@@ -31,12 +31,9 @@ Example:
 from __future__ import annotations
 
 import bz2
-import itertools
 import os
 import struct
-from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
@@ -71,7 +68,6 @@ _MS2_NORM_RANGE = (0.75 * G_UNIT_MS2, 1.5 * G_UNIT_MS2)
 
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _BATCH_BYTES = 32 << 20  # decompressed chunk bytes decoded together
-_MAX_DECOMPRESS_THREADS = 4
 _ROS2_SUFFIXES = (".db3", ".mcap")
 _NS_PER_S = 1_000_000_000
 
@@ -1131,15 +1127,6 @@ class _RawChunk:
     entries: dict[int, np.ndarray]
 
 
-def _decompress_threads() -> int:
-    """Threads for chunk decompression: a few, never more than the CPUs we may use."""
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cpus = os.cpu_count() or 1
-    return max(1, min(_MAX_DECOMPRESS_THREADS, cpus))
-
-
 def _normalize_msgtype(name: str) -> str:
     """``sensor_msgs/Imu`` -> ``sensor_msgs/msg/Imu`` (ROS2 style, like rosbags)."""
     parts = name.split("/")
@@ -1347,7 +1334,7 @@ class _Ros1Bag(_Bag):
         return _RawChunk(info, raw, compression, size, what, entries)
 
     def _decompress(self, chunk: _RawChunk) -> np.ndarray:
-        """The chunk's records as a uint8 array (runs in worker threads: no file access)."""
+        """The chunk's records as a uint8 array."""
         compression, what = chunk.compression, chunk.what
         try:
             if compression == "none":
@@ -1372,32 +1359,6 @@ class _Ros1Bag(_Bag):
                 what, f"{len(data)} bytes after decompression, header says {chunk.size}"
             )
         return np.frombuffer(data, dtype=np.uint8)
-
-    def _decompressed(self, chunks: Iterator[_RawChunk]) -> Iterator[tuple[_RawChunk, np.ndarray]]:
-        """Chunks in file-index order with their decompressed data.
-
-        bz2 and lz4 release the GIL, so a few threads decompress while this thread reads
-        the next chunks from the file.
-        """
-        workers = _decompress_threads()
-        first = next(chunks, None)
-        if first is None:
-            return
-        if first.compression == "none" or workers < 2:
-            yield first, self._decompress(first)
-            for chunk in chunks:
-                yield chunk, self._decompress(chunk)
-            return
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            window: deque[tuple[_RawChunk, Future[np.ndarray]]] = deque()
-            for chunk in itertools.chain([first], chunks):
-                window.append((chunk, pool.submit(self._decompress, chunk)))
-                if len(window) > 2 * workers:
-                    done, future = window.popleft()
-                    yield done, future.result()
-            while window:
-                done, future = window.popleft()
-                yield done, future.result()
 
     def _message_spans(
         self, buf: np.ndarray, offsets: np.ndarray, what: str
@@ -1469,12 +1430,11 @@ class _Ros1Bag(_Bag):
         seq_base = dict.fromkeys(wanted, 0)
         pending: list[tuple[np.ndarray, dict[str, _Batch]]] = []
         pending_bytes = 0
-        raw_chunks = (
-            self._read_chunk(info, wanted)
-            for info in self.chunk_infos
-            if not wanted.isdisjoint(info.counts)
-        )
-        for chunk, buf in self._decompressed(raw_chunks):
+        for info in self.chunk_infos:
+            if wanted.isdisjoint(info.counts):
+                continue
+            chunk = self._read_chunk(info, wanted)
+            buf = self._decompress(chunk)
             batches = {}
             for topic in topics:
                 parts = [(c, e) for c, e in chunk.entries.items() if conn_topic[c] == topic]

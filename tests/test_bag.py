@@ -580,25 +580,6 @@ def test_generic_decoder_agrees_with_fast_path(tmp_path: Path, monkeypatch: pyte
     assert_imu_equals(slow, truth)
 
 
-@pytest.mark.parametrize("compression", ["bz2", "lz4"])
-def test_threaded_decompression_gives_the_same_arrays(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str
-):
-    truth = ImuTruth(1500, seed=20)
-    path = write_ros1(
-        tmp_path / "t.bag",
-        [("/imu", "sensor_msgs/msg/Imu", truth.messages(TS1))],
-        compression=compression,
-        chunk_threshold=3_000,
-    )  # ~150 chunks
-    monkeypatch.setattr(bag, "_decompress_threads", lambda: 3)
-    threaded = bag.read_imu(path, "/imu")
-    monkeypatch.setattr(bag, "_decompress_threads", lambda: 1)
-    sequential = bag.read_imu(path, "/imu")
-    assert_imu_equals(threaded, truth)
-    assert_imu_equals(sequential, truth)
-
-
 # ---------------------------------------------------------------------------------------
 # Bad input
 # ---------------------------------------------------------------------------------------
