@@ -62,9 +62,9 @@ ACC_UNITS = ("auto", "g", "m/s^2")
 #: Metres per second squared in one "g" as IMU drivers (Livox) publish it: standard gravity.
 G_UNIT_MS2 = 9.80665
 
-#: Median specific-force norms that identify the unit (a rig at rest or walking reads ~1 g).
-_G_NORM_RANGE = (0.75, 1.5)
-_MS2_NORM_RANGE = (0.75 * G_UNIT_MS2, 1.5 * G_UNIT_MS2)
+#: Bands of the specific-force statistics that identify the unit (see _acc_unit).
+_G_NORM_RANGE = (0.5, 2.0)
+_MS2_NORM_RANGE = (0.5 * G_UNIT_MS2, 2.0 * G_UNIT_MS2)
 
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _BATCH_BYTES = 32 << 20  # decompressed chunk bytes decoded together
@@ -490,20 +490,31 @@ def _finish_imu(decoded: _Decoded, acc_unit: str) -> ImuSamples:
 
 
 def _acc_unit(acc: np.ndarray, acc_unit: str, decoded: _Decoded) -> str:
-    """The unit to read acceleration in: given, or detected from the median norm."""
+    """The unit to read acceleration in: given, or detected from the data.
+
+    Two statistics must agree: the norm of the mean specific force (gravity dominates it
+    whenever the sensor stays roughly upright, whatever the motion) and the median norm
+    (robust for a sensor that turns a lot). Running heads read a median of about 0.65 g,
+    so the accepted bands are wide (0.5-2 of the unit); they are 2.5x apart, so the two
+    units cannot be confused.
+    """
     if acc_unit != "auto":
         return acc_unit
     where = f"{decoded.path}: topic {decoded.request.topic!r}"
     if len(acc) == 0:
         raise BagError(f"{where}: no finite acceleration sample to detect the unit from")
+    mean_norm = float(np.linalg.norm(acc.mean(axis=0)))
     median = float(np.median(np.linalg.norm(acc, axis=1)))
-    if _G_NORM_RANGE[0] <= median <= _G_NORM_RANGE[1]:
+    stats = (mean_norm, median)
+    if all(_G_NORM_RANGE[0] <= x <= _G_NORM_RANGE[1] for x in stats):
         return "g"
-    if _MS2_NORM_RANGE[0] <= median <= _MS2_NORM_RANGE[1]:
+    if all(_MS2_NORM_RANGE[0] <= x <= _MS2_NORM_RANGE[1] for x in stats):
         return "m/s^2"
     raise BagError(
-        f"{where}: cannot tell the acceleration unit: the median norm is {median:.4g}, near "
-        f"neither 1 (g) nor {G_UNIT_MS2:.3g} (m/s^2). Pass acc_unit='g' or acc_unit='m/s^2'."
+        f"{where}: cannot tell the acceleration unit: the norm of the mean is {mean_norm:.4g} "
+        f"and the median norm is {median:.4g}; both should be near 1 (g) or near "
+        f"{G_UNIT_MS2:.3g} (m/s^2). Pass acc_unit='g' or acc_unit='m/s^2' "
+        "(--acc-unit NAME=g on the command line)."
     )
 
 

@@ -951,3 +951,49 @@ def test_real_bag_copy_with_damaged_index_is_reported(shared_bags_dir: Path, tmp
         f.truncate(src.stat().st_size - 100)  # cut into the chunk-info records at the end
     with pytest.raises(BagError, match=r"evo_cut.bag: the file ends inside"):
         bag.read_vicon(copy, "groundtruth")
+
+
+@pytest.mark.parametrize("unit", ["g", "m/s^2"])
+def test_unit_detected_for_a_running_head(tmp_path: Path, unit: str):
+    # Running: foot strikes beyond 2 g and near free fall in between put the median
+    # specific-force norm well below 1 g (the synthetic twin reads ~0.65 g over 5 minutes).
+    n = 2000
+    truth = ImuTruth(n, seed=12, unit=unit)
+    t = np.arange(n) / 200.0
+    f = np.zeros((n, 3))
+    strike = np.clip(np.sin(2 * np.pi * 2.8 * t), 0.0, None) ** 3  # mean 2 / (3 pi)
+    f[:, 2] = 9.81 * (0.55 + 0.45 * 1.5 * np.pi * strike)  # mean 1 g, peaks ~2.7 g
+    f[:, 0] = 1.5 * np.sin(2 * np.pi * 1.4 * t)
+    truth.acc_recorded = f / G if unit == "g" else f
+    median_g = np.median(np.linalg.norm(f, axis=1)) / G
+    assert median_g < 0.75  # the old median-only rule refused this recording
+    poses = PoseTruth(20, seed=12)
+    path = write_ros1(
+        tmp_path / "run.bag",
+        [
+            ("/imu", "sensor_msgs/msg/Imu", truth.messages(TS1)),
+            (
+                "/v",
+                "geometry_msgs/msg/PoseStamped",
+                poses.messages(TS1, "geometry_msgs/msg/PoseStamped"),
+            ),
+        ],
+    )
+    imu = bag.read_imu(path, "/imu")
+    assert imu.acc_unit_detected == unit
+    np.testing.assert_allclose(imu.acc, f, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("sequence_id", ["A_r", "E_r", "H_r", "B_c"])
+def test_units_detected_on_running_and_stairs(tmp_path: Path, sequence_id: str):
+    # Running heads read a median specific-force norm of ~0.65 g: detection must still work.
+    from helmetposer_data import synthetic
+
+    paths = synthetic.generate_sequence(tmp_path, sequence_id, duration_s=40.0, seed=3)
+    truth = np.load(paths.truth)
+    seq = bag.read_sequence(
+        paths.bag, {"livox": "/livox/imu", "vectornav": "/vectorNAV/IMU"}, "/vicon/helmet"
+    )
+    assert seq.imus["livox"].acc_unit_detected == "g"
+    assert seq.imus["vectornav"].acc_unit_detected == "m/s^2"
+    np.testing.assert_allclose(seq.imus["livox"].acc, truth["livox/acc_meas"], atol=1e-9)
