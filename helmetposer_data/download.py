@@ -338,19 +338,7 @@ def _write_json_atomic(path: Path, data: Any) -> None:
 # --------------------------------------------------------------------------- name matching
 
 _SUBJECT_LETTERS = {s.lower() for s in registry.SUBJECTS}
-_MOTION_WORDS = {
-    "w": "w",
-    "walk": "w",
-    "walking": "w",
-    "r": "r",
-    "run": "r",
-    "running": "r",
-    "c": "c",
-    "climb": "c",
-    "climbing": "c",
-    "stair": "c",
-    "stairs": "c",
-}
+_MOTION_WORDS = registry.MOTION_ALIASES
 
 
 def match_sequence_id(name: str) -> str | None:

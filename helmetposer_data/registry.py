@@ -24,6 +24,7 @@ __all__ = [
     "DEFAULT_GRAVITY",
     "IMUS",
     "MOTIONS",
+    "MOTION_ALIASES",
     "SEQUENCES",
     "SUBJECTS",
     "VICON",
@@ -194,7 +195,8 @@ SEQUENCES: dict[str, Sequence] = {
     f"{s}_{m}": Sequence(SUBJECTS[s], MOTIONS[m]) for s in SUBJECTS for m in MOTIONS
 }
 
-_MOTION_ALIASES = {
+#: Words accepted for each motion id (lower case), shared by parsers of names and files.
+MOTION_ALIASES: dict[str, str] = {
     "w": "w",
     "walk": "w",
     "walking": "w",
@@ -241,7 +243,7 @@ def parse_motion(value: str | Motion) -> Motion:
     """
     if isinstance(value, Motion):
         return value
-    key = _MOTION_ALIASES.get(str(value).strip().lower())
+    key = MOTION_ALIASES.get(str(value).strip().lower())
     if key is None:
         raise RegistryError(
             f"no motion {value!r}; motions are 'w' (walk), 'r' (run) and 'c' (stair climbing)"
