@@ -234,6 +234,9 @@ class HelmetPoserDataset(Dataset):
             denoised bias track).
         normalize: Normalise ``imu`` and ``prev_bias`` with the training statistics.
         stats: Use these statistics instead of computing them.
+        config: Ground-truth settings (gravity, window length, scheme, ...) the prepared
+            files must have been built with; files built otherwise are rebuilt. Default:
+            ``GroundTruthConfig()``.
         transform: Callable applied to ``x`` (the dict) of every sample.
         target_transform: Callable applied to ``y``.
         download: Fetch missing raw bags through :func:`helmetposer_data.download.download`
@@ -262,6 +265,7 @@ class HelmetPoserDataset(Dataset):
         label: str = "window",
         normalize: bool = True,
         stats: NormalizationStats | Mapping[str, Any] | None = None,
+        config: GroundTruthConfig | None = None,
         transform: Callable[[dict[str, torch.Tensor]], Any] | None = None,
         target_transform: Callable[[torch.Tensor], Any] | None = None,
         download: bool = False,
@@ -280,7 +284,7 @@ class HelmetPoserDataset(Dataset):
         self.protocol = self._resolve_protocol(protocol)
         self.imu = self._resolve_imu(imu)
         self.sequence_ids = self._select(subjects, motions, sequences)
-        self.config = GroundTruthConfig()
+        self.config = GroundTruthConfig() if config is None else config
         if self.window_samples > self.config.window_samples + 1:
             raise DatasetError(
                 f"window_samples={self.window_samples} exceeds the {self.config.window_samples + 1}"

@@ -15,7 +15,7 @@ from _fixtures import PROTOCOL, build_root, copy_root
 from torch.utils.data import DataLoader
 
 from helmetposer_data import download, splits
-from helmetposer_data.cache import open_sequence
+from helmetposer_data.cache import CacheError, open_sequence
 from helmetposer_data.dataset import DatasetError, HelmetPoserDataset, NormalizationStats
 from helmetposer_data.download import DownloadSummary
 from helmetposer_data.groundtruth import GroundTruthConfig
@@ -278,6 +278,28 @@ def test_a_stale_prepared_file_is_rebuilt(synthetic_root: Path, tmp_path: Path) 
     ds = HelmetPoserDataset(root, sequences="D_w", history=8)
     attrs = ds.sequence("D_w").attrs
     assert attrs["build_id"] != old_build and attrs["package_version"] != "0.0.1"
+
+
+def test_a_different_config_rebuilds_with_those_settings(
+    synthetic_root: Path, tmp_path: Path
+) -> None:
+    root = copy_root(synthetic_root, tmp_path / "root")
+    default = HelmetPoserDataset(root, sequences="D_w", sample="window")
+    n_default = len(default.sequence("D_w").imu("livox").windows.start)
+    halved = HelmetPoserDataset(
+        root, sequences="D_w", sample="window", config=GroundTruthConfig(window_samples=50)
+    )
+    seq = halved.sequence("D_w")
+    assert seq.imu("livox").config.window_samples == 50
+    windows = seq.imu("livox").windows
+    assert np.all(windows.stop - windows.start == 50)
+    assert abs(len(windows.start) - 2 * n_default) <= 2
+    # the first dataset's file was rebuilt under it: it refuses to read it, naming the fix
+    with pytest.raises(CacheError, match="cache key mismatch"):
+        default.sequence("D_w")
+    # the default settings no longer match the rebuilt file: it is rebuilt again, not reused
+    again = HelmetPoserDataset(root, sequences="D_w", sample="window")
+    assert again.sequence("D_w").imu("livox").config.window_samples == 100
 
 
 def test_missing_sequence_says_how_to_get_it(synthetic_root: Path, tmp_path: Path) -> None:
