@@ -1,8 +1,9 @@
 """The end-to-end demo: data, ground truth, both baselines, the Delta-alpha table, plots.
 
-With no real bags under ``ROOT/raw`` it simulates a small synthetic twin (subjects A, B, C,
-E and the held-out test subject D; one minute per sequence), prepares it (ground-truth
-biases, HDF5 cache), trains the LSTM and the Transformer briefly on every subject but D,
+With no real bags under ``ROOT/raw`` it simulates a small synthetic twin (all ten subjects,
+90 s per sequence instead of five minutes), prepares it (ground-truth biases, HDF5 cache),
+trains small LSTM and Transformer baselines briefly on every subject but D (the paper
+protocol),
 evaluates both on D_w, D_r, D_c, prints the Delta-alpha reduction table and writes plots.
 Pointed at a root holding the real HelmetPoser bags, the same command uses them (the paper
 protocol restricted to the sequences present).
@@ -64,24 +65,30 @@ class DemoSettings:
         d_model: Transformer width.
         nhead: Transformer heads.
         dim_feedforward: Transformer feed-forward width.
+        residual: Networks predict the change from the previous bias (an option beyond the
+            paper; on a short training run it starts from persistence instead of from zero).
+        threads: torch CPU threads for training (1: these small networks gain nothing
+            from more, and a machine shared with other jobs loses a lot).
         device: ``cpu`` or ``cuda``.
         progress: Show tqdm bars.
     """
 
-    subjects: str = "A,B,C,D,E"
-    duration_s: float = 60.0
+    subjects: str = "A,B,C,D,E,F,G,H,I,J"
+    duration_s: float = 90.0
     seed: int = 0
-    epochs: int = 12
+    epochs: int = 30
     batch_size: int = 16
     lr: float = 2e-3
     window: int = 10
     lstm_history: int = 32
     lstm_hidden: int = 64
     transformer_history: int = 50
-    transformer_stride: int = 10
+    transformer_stride: int = 25
     d_model: int = 64
     nhead: int = 4
     dim_feedforward: int = 128
+    residual: bool = True
+    threads: int | None = 1
     device: str = "cpu"
     progress: bool = True
 
@@ -91,6 +98,7 @@ class DemoSettings:
             "root": str(root), "protocol": protocol, "window": self.window,
             "epochs": self.epochs, "batch_size": self.batch_size, "lr": self.lr,
             "seed": self.seed, "device": self.device, "progress": self.progress,
+            "residual": self.residual, "threads": self.threads,
         }  # fmt: skip
         return {
             "lstm": TrainConfig(
@@ -281,6 +289,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=d.epochs)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=["cpu", "cuda"], default=d.device)
+    p.add_argument(
+        "--paper-head",
+        dest="residual",
+        action="store_false",
+        help="plain output head as in the paper (default: residual head)",
+    )
     p.add_argument("--no-progress", dest="progress", action="store_false")
     return p
 
@@ -290,7 +304,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     settings = replace(
         DemoSettings(), subjects=args.subjects, duration_s=args.duration, epochs=args.epochs,
-        seed=args.seed, device=args.device, progress=args.progress,
+        seed=args.seed, device=args.device, progress=args.progress, residual=args.residual,
     )  # fmt: skip
     try:
         result = run_demo(args.root, args.out, settings)

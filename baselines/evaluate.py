@@ -128,7 +128,10 @@ class EvaluationResult:
 
 def _label_arrays(imu: Any, label: str) -> dict[str, np.ndarray]:
     if label == "denoised":
-        return {"acc": np.asarray(imu.bias_acc_denoised), "gyro": np.asarray(imu.bias_gyro_denoised)}
+        return {
+            "acc": np.asarray(imu.bias_acc_denoised),
+            "gyro": np.asarray(imu.bias_gyro_denoised),
+        }
     return {"acc": np.asarray(imu.bias_acc), "gyro": np.asarray(imu.bias_gyro)}
 
 
@@ -164,7 +167,9 @@ def _loss_figures(
         sl = TARGET_SLICES[t]
         err = np.asarray(pred[t], float)[valid] - np.asarray(truth[t], float)[valid]
         std = pair.scaler.std[sl].double().numpy()
-        out[f"loss_{t}"] = float(np.mean(np.sum((err / std) ** 2, axis=1))) if len(err) else math.nan
+        out[f"loss_{t}"] = (
+            float(np.mean(np.sum((err / std) ** 2, axis=1))) if len(err) else math.nan
+        )
         out[f"rmse_{t}"] = float(np.sqrt(np.mean(err**2))) if len(err) else math.nan
     return out
 
@@ -207,8 +212,12 @@ def evaluate_sequence(
     model_name = pair.model_config.kind
     for mode in modes:
         pred = predict_sequence(
-            pair.models, tensors, pair.scaler, mode=mode,  # type: ignore[arg-type]
-            history=pair.data_config.history, device=device,
+            pair.models,
+            tensors,
+            pair.scaler,
+            mode=mode,  # type: ignore[arg-type]
+            history=pair.data_config.history,
+            device=device,
         )
         predictions[f"{model_name} {MODE_LABELS[mode]}"] = pred
     reports = {}
@@ -232,7 +241,9 @@ def evaluate_sequence(
             }
         )
     t_end = np.asarray(imu.windows.t1, float)
-    return SequenceEvaluation(sequence_id, imu.name, t_end, valid, truth, predictions, reports, rows)
+    return SequenceEvaluation(
+        sequence_id, imu.name, t_end, valid, truth, predictions, reports, rows
+    )
 
 
 def _fmt(value: Any, percent: bool = False) -> str:
@@ -308,7 +319,10 @@ def _plot_sequence(result: SequenceEvaluation, out: Path, model: str) -> list[Pa
     masked_truth = {t: np.where(result.valid[:, None], v, np.nan) for t, v in result.truth.items()}
     paths = [
         plot_bias(
-            result.t, masked_truth, bias_rows, out / f"bias_{result.sequence}.png",
+            result.t,
+            masked_truth,
+            bias_rows,
+            out / f"bias_{result.sequence}.png",
             title=f"{result.sequence} ({result.imu}): ground-truth vs predicted bias",
         ),
         plot_delta_alpha(
@@ -395,9 +409,7 @@ def evaluate_checkpoint(
         config = replace(config, root=str(root))
     if protocol is not None:
         config = replace(config, protocol=protocol)
-    return evaluate_pair(
-        pair, config, out=out, sequences=sequences, plots=plots, device=device
-    )
+    return evaluate_pair(pair, config, out=out, sequences=sequences, plots=plots, device=device)
 
 
 def build_parser() -> argparse.ArgumentParser:

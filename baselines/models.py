@@ -264,7 +264,7 @@ class TransformerBiasNet(nn.Module):
         return prev_bias + out if self.config.residual else out
 
     def forward(self, imu: Tensor, prev_bias: Tensor) -> Tensor:
-        """Predict ``(B, T, out_dim)`` from ``imu (B, T, w, 6)`` and ``prev_bias (B, T, out_dim)``."""
+        """Predict ``(B, T, out_dim)`` from ``imu (B, T, w, 6)``, ``prev_bias (B, T, out_dim)``."""
         _check_inputs(imu, prev_bias, self.config)
         return self.decode(self.encode(imu), prev_bias)
 

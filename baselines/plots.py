@@ -54,10 +54,20 @@ def plot_losses(
     epochs = [row["epoch"] for row in history]
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for target, color in (("acc", "tab:blue"), ("gyro", "tab:orange")):
-        ax.plot(epochs, [row[f"train_loss_{target}"] for row in history], "--", color=color,
-                label=f"{target} train")
-        ax.plot(epochs, [row[f"val_loss_{target}"] for row in history], "-", color=color,
-                label=f"{target} val")
+        ax.plot(
+            epochs,
+            [row[f"train_loss_{target}"] for row in history],
+            "--",
+            color=color,
+            label=f"{target} train",
+        )
+        ax.plot(
+            epochs,
+            [row[f"val_loss_{target}"] for row in history],
+            "-",
+            color=color,
+            label=f"{target} val",
+        )
     ax.set_yscale("log")
     ax.set_xlabel("epoch")
     ax.set_ylabel("loss (Eq. 11, standardized)")
@@ -94,7 +104,9 @@ def plot_bias(
     for col, (target, unit) in enumerate((("acc", "m/s^2"), ("gyro", "rad/s"))):
         for row in range(3):
             ax = axes[row, col]
-            ax.plot(t, np.asarray(truth[target])[:, row], color="black", lw=1.2, label="ground truth")
+            ax.plot(
+                t, np.asarray(truth[target])[:, row], color="black", lw=1.2, label="ground truth"
+            )
             for name, pred in predictions.items():
                 ax.plot(t, np.asarray(pred[target])[:, row], lw=0.9, label=name)
             ax.set_ylabel(f"b_{target[0]} {_AXES[row]} [{unit}]")

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from baselines.checkpoints import load_pair
 from baselines.data import (
     BaselineDataError,
     available_sequences,
@@ -55,7 +56,6 @@ from baselines.evaluate import (
     EvaluationResult,
     evaluate_pair,
 )
-from baselines.checkpoints import load_pair
 from baselines.train import LOSS_UNIT, TrainConfig, TrainError, train
 
 __all__ = [
@@ -137,6 +137,8 @@ class TableSettings:
         max_steps_per_epoch: Cap on batches per epoch (``None``: all).
         max_history: Cap on the history length (quick runs on short sequences).
         device: ``cpu`` or ``cuda``.
+        threads: torch CPU threads per run (``None``: torch's default).
+        residual: Residual output heads (not in the paper; see ``ModelConfig.residual``).
         restrict: Limit the presets to the sequences present under the root.
         quick_subjects: Subjects the quick twin simulates (D is the test subject).
         quick_duration_s: Length of each quick twin sequence.
@@ -154,6 +156,8 @@ class TableSettings:
     max_steps_per_epoch: int | None = None
     max_history: int | None = None
     device: str = "cpu"
+    threads: int | None = None
+    residual: bool = False
     restrict: bool = False
     quick_subjects: str = "A,B,C,D"
     quick_duration_s: float = 60.0
@@ -166,16 +170,17 @@ class TableSettings:
             if self.max_steps_per_epoch
             else ""
         )
+        head = "residual heads (not in the paper)" if self.residual else "paper heads"
         return (
-            f"w={self.window}, epochs={self.epochs}, batch {self.batch_size}, lr {self.lr}, "
-            f"seed {self.seed}, LSTM hidden {self.hidden_size} (2 layers), Transformer "
-            f"d_model {self.d_model} / {self.nhead} heads / FF {self.dim_feedforward} "
+            f"{head}, w={self.window}, epochs={self.epochs}, batch {self.batch_size}, "
+            f"lr {self.lr}, seed {self.seed}, LSTM hidden {self.hidden_size} (2 layers), "
+            f"Transformer d_model {self.d_model} / {self.nhead} heads / FF {self.dim_feedforward} "
             f"(2+2 layers){cap}{steps}"
         )
 
 
 QUICK_SETTINGS = TableSettings(
-    epochs=3,
+    epochs=20,
     batch_size=16,
     hidden_size=32,
     d_model=32,
@@ -183,6 +188,7 @@ QUICK_SETTINGS = TableSettings(
     dim_feedforward=64,
     max_steps_per_epoch=20,
     max_history=40,
+    threads=1,
     restrict=True,
 )
 
@@ -234,7 +240,8 @@ def _train_config(exp: Experiment, root: Path, out: Path, s: TableSettings,
         history=exp.history, epochs=s.epochs, batch_size=s.batch_size, lr=s.lr, seed=s.seed,
         device=s.device, max_steps_per_epoch=s.max_steps_per_epoch, progress=False,
         hidden_size=s.hidden_size, d_model=s.d_model, nhead=s.nhead,
-        dim_feedforward=s.dim_feedforward, resume=True,
+        dim_feedforward=s.dim_feedforward, resume=True, threads=s.threads,
+        residual=s.residual,
     )  # fmt: skip
 
 
@@ -343,7 +350,9 @@ def _cross_motion_table(label: str, title: str, results: Mapping[Experiment, Any
         for other in (m for m in MOTION_NAMES if m != motion):
             picked = [r for s, r in rows.items() if s.endswith(f"_{other}")]
             if picked:
-                loss = {t: sum(r[f"loss_{t}"] for r in picked) / len(picked) for t in ("acc", "gyro")}
+                loss = {
+                    t: sum(r[f"loss_{t}"] for r in picked) / len(picked) for t in ("acc", "gyro")
+                }
                 cells.append(
                     f"{_cell(loss['acc'])} / {_cell(loss['gyro'])} ({MOTION_NAMES[other]})"
                 )
@@ -461,18 +470,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--root", required=True, help="dataset root")
     p.add_argument("--out", required=True, help="output folder (runs/, tables.md, tables.csv)")
-    p.add_argument("--quick", action="store_true",
-                   help="small run: tiny networks, few epochs; generates a short synthetic twin "
-                   "when the root is empty and limits the presets to the sequences present")
-    p.add_argument("--tables", default=None,
-                   help="comma-separated labels (tb3,tb4,tb5,tb6,tb8,tb9,tb10,tb11); default all")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="small run: tiny networks, few epochs; generates a short synthetic twin "
+        "when the root is empty and limits the presets to the sequences present",
+    )
+    p.add_argument(
+        "--tables",
+        default=None,
+        help="comma-separated labels (tb3,tb4,tb5,tb6,tb8,tb9,tb10,tb11); default all",
+    )
     p.add_argument("--epochs", type=int, default=None)
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--max-steps-per-epoch", type=int, default=None)
     p.add_argument("--device", choices=["cpu", "cuda"], default=None)
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--restrict-to-available", action="store_true",
-                   help="limit the presets to the sequences present under the root")
+    p.add_argument(
+        "--residual",
+        action="store_true",
+        help="residual output heads (predict the change from the previous bias)",
+    )
+    p.add_argument(
+        "--restrict-to-available",
+        action="store_true",
+        help="limit the presets to the sequences present under the root",
+    )
     return p
 
 
@@ -490,6 +513,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     }  # fmt: skip
     if args.restrict_to_available:
         overrides["restrict"] = True
+    if args.residual:
+        overrides["residual"] = True
     settings = replace(settings, **overrides)
     root = Path(args.root).expanduser()
     if args.quick:

@@ -62,6 +62,7 @@ __all__ = [
     "main",
     "seed_everything",
     "train",
+    "train_step",
 ]
 
 #: What the reported losses are.
@@ -121,6 +122,7 @@ class TrainConfig:
         seed: Seed for torch, numpy, python and the data order.
         device: ``"cpu"``, ``"cuda"`` or ``"auto"``.
         num_workers: DataLoader workers.
+        threads: torch CPU threads for this run (``None``: torch's default); restored after.
         max_steps_per_epoch: Stop an epoch after this many batches (``None``: all).
         resume: Continue from ``out/last.pt`` when it exists.
         progress: Show tqdm progress bars.
@@ -154,6 +156,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     num_workers: int = 0
+    threads: int | None = None
     max_steps_per_epoch: int | None = None
     resume: bool = False
     progress: bool = True
@@ -356,6 +359,43 @@ def _batch_inputs(
     return imu, prev_bias, target
 
 
+def train_step(
+    nets: dict[str, nn.Module],
+    optimizers: dict[str, torch.optim.Optimizer],
+    batch: tuple[dict[str, Tensor], Tensor],
+    scaler: BiasScaler,
+    device: torch.device,
+    grad_clip: float = 1.0,
+) -> tuple[dict[str, Tensor], int]:
+    """One optimization step of both networks on one batch of dataset samples.
+
+    Args:
+        nets: ``{"acc": net, "gyro": net}`` in train mode.
+        optimizers: One optimizer per network.
+        batch: ``(x, y)`` as collated from ``HelmetPoserDataset`` samples.
+        scaler: The training split's bias standardization.
+        device: Where the networks are.
+        grad_clip: Max gradient norm per network; ``0`` disables clipping.
+
+    Returns:
+        The detached Eq. 11 loss per network and the number of steps (``B * T``) it averages.
+    """
+    imu, prev_bias, target = _batch_inputs(batch, scaler, device)
+    losses = {}
+    for t in TARGETS:
+        sl = TARGET_SLICES[t]
+        losses[t] = bias_loss(nets[t](imu, prev_bias[..., sl]), target[..., sl])
+    for opt in optimizers.values():
+        opt.zero_grad(set_to_none=True)
+    # The graphs are disjoint: each network's gradient comes from its own loss only.
+    sum(losses.values()).backward()
+    for t in TARGETS:
+        if grad_clip > 0:
+            nn.utils.clip_grad_norm_(nets[t].parameters(), grad_clip)
+        optimizers[t].step()
+    return {t: v.detach() for t, v in losses.items()}, target.shape[0] * target.shape[1]
+
+
 def _train_epoch(
     nets: dict[str, nn.Module],
     optimizers: dict[str, torch.optim.Optimizer],
@@ -372,26 +412,13 @@ def _train_epoch(
     for i, batch in enumerate(loader):
         if config.max_steps_per_epoch is not None and i >= config.max_steps_per_epoch:
             break
-        imu, prev_bias, target = _batch_inputs(batch, scaler, device)
-        losses = {}
+        losses, n_steps = train_step(nets, optimizers, batch, scaler, device, config.grad_clip)
         for t in TARGETS:
-            sl = TARGET_SLICES[t]
-            pred = nets[t](imu, prev_bias[..., sl])
-            losses[t] = bias_loss(pred, target[..., sl])
-        for opt in optimizers.values():
-            opt.zero_grad(set_to_none=True)
-        # The graphs are disjoint: each network's gradient comes from its own loss only.
-        sum(losses.values()).backward()
-        for t in TARGETS:
-            if config.grad_clip > 0:
-                nn.utils.clip_grad_norm_(nets[t].parameters(), config.grad_clip)
-            optimizers[t].step()
-        n_steps = target.shape[0] * target.shape[1]
-        for t in TARGETS:
-            sums[t] += losses[t].detach().double() * n_steps
+            sums[t] += losses[t].double() * n_steps
         steps += n_steps
         progress.update(1)
-        progress.set_postfix({t: f"{losses[t].item():.4f}" for t in TARGETS}, refresh=False)
+        if not progress.disable:  # .item() synchronizes a GPU: only when it is shown
+            progress.set_postfix({t: f"{losses[t].item():.4f}" for t in TARGETS}, refresh=False)
     return _reduce_means(sums, steps)
 
 
@@ -480,10 +507,7 @@ _ARCH_KEYS = (
 
 
 def _check_resumable(saved: dict[str, Any], config: TrainConfig, path: Path) -> None:
-    mismatched = [k for k in _ARCH_KEYS if saved.get(k) != getattr(config, k)]
-    if saved.get("history") is not None or config.history is not None:
-        if saved.get("history") != config.history:
-            mismatched.append("history")
+    mismatched = [k for k in (*_ARCH_KEYS, "history") if saved.get(k) != getattr(config, k)]
     if mismatched:
         details = ", ".join(f"{k}: {saved.get(k)!r} -> {getattr(config, k)!r}" for k in mismatched)
         raise TrainError(
@@ -539,9 +563,13 @@ def train(config: TrainConfig) -> TrainResult:
     if config.model not in DEFAULT_HISTORY:
         raise TrainError(f"--model {config.model!r} is unknown; use lstm or transformer")
     dist_info = _init_distributed("cuda" if config.device == "cuda" else "cpu")
+    previous_threads = torch.get_num_threads()
+    if config.threads:
+        torch.set_num_threads(config.threads)
     try:
         return _train(config, dist_info, started)
     finally:
+        torch.set_num_threads(previous_threads)
         if dist_info.enabled:
             import torch.distributed as dist
 
@@ -582,7 +610,7 @@ def _train(config: TrainConfig, dist_info: _Dist, started: float) -> TrainResult
         start_epoch = int(saved["epoch"])
         if best_path.is_file():
             best_states = load_checkpoint(best_path, map_location=device)["models"]
-    elif config.resume and dist_info.is_main:
+    elif config.resume and dist_info.is_main and config.progress:
         print(f"no {last_path} to resume from; starting a new run", file=sys.stderr)
 
     if dist_info.enabled:
@@ -595,8 +623,9 @@ def _train(config: TrainConfig, dist_info: _Dist, started: float) -> TrainResult
         train_set, config, shuffle=True, generator=generator, dist_info=dist_info, device=device
     )
     val_loader = (
-        _make_loader(val_set, config, shuffle=False, generator=None, dist_info=dist_info,
-                     device=device)
+        _make_loader(
+            val_set, config, shuffle=False, generator=None, dist_info=dist_info, device=device
+        )
         if val_set is not None
         else None
     )
@@ -627,10 +656,10 @@ def _train(config: TrainConfig, dist_info: _Dist, started: float) -> TrainResult
         sampler = train_loader.sampler
         if hasattr(sampler, "set_epoch"):
             sampler.set_epoch(epoch)
-        with tqdm(total=steps_per_epoch, desc=f"epoch {epoch + 1}", leave=False,
-                  disable=not show) as bar:
-            train_losses = _train_epoch(nets, optimizers, train_loader, scaler, config, device,
-                                        bar)
+        with tqdm(
+            total=steps_per_epoch, desc=f"epoch {epoch + 1}", leave=False, disable=not show
+        ) as bar:
+            train_losses = _train_epoch(nets, optimizers, train_loader, scaler, config, device, bar)
         val_losses = (
             validation_loss(nets, val_loader, scaler, device)
             if val_loader is not None
@@ -696,15 +725,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", required=True, help="dataset root (prepared/*.h5, raw/*.bag)")
     p.add_argument("--out", required=True, help="output folder for checkpoints and losses")
     p.add_argument("--model", choices=["lstm", "transformer"], default="lstm")
-    p.add_argument("--imu", default=None,
-                   help="livox or vectornav (default: the protocol's, livox for paper)")
-    p.add_argument("--protocol", default="paper",
-                   help="split preset: paper, cross_motion:w, cross_imu, loso:X, ...")
+    p.add_argument(
+        "--imu", default=None, help="livox or vectornav (default: the protocol's, livox for paper)"
+    )
+    p.add_argument(
+        "--protocol",
+        default="paper",
+        help="split preset: paper, cross_motion:w, cross_imu, loso:X, ...",
+    )
     p.add_argument("--window", type=int, default=10, help="w: IMU samples per step (10)")
-    p.add_argument("--history", type=int, default=None,
-                   help="steps per sample (default: lstm 32, transformer 100)")
-    p.add_argument("--stride", type=int, default=None,
-                   help="steps between samples (default: lstm history/2, transformer history)")
+    p.add_argument(
+        "--history",
+        type=int,
+        default=None,
+        help="steps per sample (default: lstm 32, transformer 100)",
+    )
+    p.add_argument(
+        "--stride",
+        type=int,
+        default=None,
+        help="steps between samples (default: lstm history/2, transformer history)",
+    )
     p.add_argument("--label", choices=["window", "denoised"], default="window")
     p.add_argument("--epochs", type=int, default=None, help="total epochs (default 200)")
     p.add_argument("--batch-size", type=int, default=None, help="per process (default 32)")
@@ -714,6 +755,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", choices=["cpu", "cuda", "auto"], default="cpu")
     p.add_argument("--num-workers", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--max-steps-per-epoch", type=int, default=None)
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--no-progress", dest="progress", action="store_false")
@@ -724,15 +766,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-encoder-layers", type=int, default=2)
     p.add_argument("--num-decoder-layers", type=int, default=2)
     p.add_argument("--dim-feedforward", type=int, default=None, help="Transformer FF (2048)")
-    p.add_argument("--dropout", type=float, default=None,
-                   help="dropout (default: LSTM 0, Transformer 0.1)")
-    p.add_argument("--non-causal-encoder", dest="causal_encoder", action="store_false",
-                   help="let the Transformer attend to future IMU windows of the history")
-    p.add_argument("--residual", action="store_true",
-                   help="predict the change from the previous bias (not in the paper)")
-    p.add_argument("--quick", action="store_true",
-                   help="a small run: " + ", ".join(f"{k}={v}" for k, v in
-                                                   QUICK_OVERRIDES.items()))
+    p.add_argument(
+        "--dropout", type=float, default=None, help="dropout (default: LSTM 0, Transformer 0.1)"
+    )
+    p.add_argument(
+        "--non-causal-encoder",
+        dest="causal_encoder",
+        action="store_false",
+        help="let the Transformer attend to future IMU windows of the history",
+    )
+    p.add_argument(
+        "--residual",
+        action="store_true",
+        help="predict the change from the previous bias (not in the paper)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a small run: " + ", ".join(f"{k}={v}" for k, v in QUICK_OVERRIDES.items()),
+    )
     return p
 
 
@@ -743,9 +795,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     for key in list(values):
         if values[key] is None and key in QUICK_OVERRIDES and args.quick:
             values[key] = QUICK_OVERRIDES[key]
-        if values[key] is None and key not in ("history", "stride", "dropout", "imu",
-                                               "max_steps_per_epoch"):
-            values[key] = defaults[key]
+        if values[key] is None:
+            values[key] = defaults.get(key)
     return TrainConfig.from_dict(values)
 
 
