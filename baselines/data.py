@@ -30,6 +30,7 @@ __all__ = [
     "open_split",
     "restrict_protocol",
     "split_imu",
+    "user_errors",
 ]
 
 #: The two networks and the bias components each predicts.
@@ -146,6 +147,16 @@ def split_imu(config: DataConfig, split: Split) -> str:
             f"--imu {protocol.train_imu}"
         )
     return protocol.imu_for(split)
+
+
+def user_errors() -> tuple[type[Exception], ...]:
+    """Exceptions that mean bad input or missing data: the CLIs print them, no traceback."""
+    from helmetposer_data.cache import CacheError
+    from helmetposer_data.dataset import DatasetError
+    from helmetposer_data.registry import RegistryError
+    from helmetposer_data.splits import SplitError
+
+    return (BaselineDataError, DatasetError, SplitError, RegistryError, CacheError)
 
 
 def available_sequences(root: str | Path) -> list[str]:

@@ -10,7 +10,7 @@ protocol restricted to the sequences present).
 
 Usage::
 
-    python -m baselines.demo                      # ./helmetposer-demo, about 3 min on 2 cores
+    python -m baselines.demo       # ./helmetposer-demo; 89-109 s measured on 2 CPU cores
     python -m baselines.demo --root ~/helmetposer --out results/
 """
 
@@ -36,6 +36,7 @@ from baselines.data import (
     available_sequences,
     data_source,
     restrict_protocol,
+    user_errors,
 )
 from baselines.evaluate import REFERENCE_ROWS, EvaluationResult, evaluate_pair
 from baselines.train import TrainConfig, TrainError, train
@@ -308,7 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )  # fmt: skip
     try:
         result = run_demo(args.root, args.out, settings)
-    except (BaselineDataError, TrainError, CheckpointError) as exc:
+    except (BaselineDataError, TrainError, CheckpointError, *user_errors()) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(result.table)

@@ -38,11 +38,19 @@ import numpy as np
 import torch
 
 from baselines.checkpoints import BaselinePair, CheckpointError, load_pair
-from baselines.data import TARGET_SLICES, TARGETS, DataConfig, data_source, open_split
+from baselines.data import (
+    TARGET_SLICES,
+    TARGETS,
+    DataConfig,
+    data_source,
+    open_split,
+    user_errors,
+)
 from baselines.inference import MODES, predict_sequence
 
 __all__ = [
     "CSV_COLUMNS",
+    "EvaluationError",
     "EvaluationResult",
     "SequenceEvaluation",
     "evaluate_checkpoint",
@@ -196,9 +204,8 @@ def evaluate_sequence(
     """
     from helmetposer_data.metrics import evaluate_correction
 
-    imu_name = getattr(dataset, "imu_name", None) or getattr(dataset, "imu", pair.data_config.imu)
     prepared = dataset.sequence(sequence_id)
-    imu = prepared.imu(str(imu_name))
+    imu = prepared.imu(str(dataset.imu))
     tensors = dataset.sequence_tensors(sequence_id)
     n_windows = len(imu.valid)
     if tuple(tensors["imu"].shape[:1]) != (n_windows,):
@@ -445,7 +452,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             device=args.device,
             sequences=args.sequences.split(",") if args.sequences else None,
         )
-    except (CheckpointError, EvaluationError) as exc:
+    except (CheckpointError, EvaluationError, *user_errors()) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(result.markdown)

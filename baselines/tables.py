@@ -50,6 +50,7 @@ from baselines.data import (
     available_sequences,
     data_source,
     restrict_protocol,
+    user_errors,
 )
 from baselines.evaluate import (
     REFERENCE_ROWS,
@@ -60,10 +61,12 @@ from baselines.train import LOSS_UNIT, TrainConfig, TrainError, train
 
 __all__ = [
     "EXPERIMENTS",
+    "QUICK_SETTINGS",
     "Experiment",
     "Table",
     "TableSettings",
     "build_tables",
+    "ensure_quick_twin",
     "main",
     "plan",
     "run_tables",
@@ -522,7 +525,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     wanted = [t.strip() for t in args.tables.split(",")] if args.tables else None
     try:
         built, md = run_tables(root, args.out, settings, wanted)
-    except (TrainError, BaselineDataError) as exc:
+    except (TrainError, BaselineDataError, *user_errors()) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print("\n".join(t.markdown() for t in built))

@@ -30,7 +30,7 @@ import random
 import sys
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +48,15 @@ from baselines.checkpoints import (
     save_checkpoint,
     to_primitive,
 )
-from baselines.data import TARGET_SLICES, TARGETS, BiasScaler, DataConfig, data_source, open_split
+from baselines.data import (
+    TARGET_SLICES,
+    TARGETS,
+    BiasScaler,
+    DataConfig,
+    data_source,
+    open_split,
+    user_errors,
+)
 from baselines.models import ModelConfig, build_model
 
 __all__ = [
@@ -242,7 +250,6 @@ class TrainResult:
     best_epochs: dict[str, int]
     best_val_loss: dict[str, float]
     seconds: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def bias_loss(pred: Tensor, target: Tensor) -> Tensor:
@@ -554,7 +561,8 @@ def train(config: TrainConfig) -> TrainResult:
     """Train both networks; write checkpoints and loss curves to ``config.out``.
 
     Under ``torchrun`` (``WORLD_SIZE`` > 1) each process trains on its share of every epoch
-    (DistributedSampler) with DistributedDataParallel; rank 0 alone writes files.
+    (DistributedSampler) with DistributedDataParallel; rank 0 alone writes files. Without a
+    validation split (or one with no history), the best checkpoint follows the training loss.
 
     Raises:
         TrainError: Bad options, an empty training split, or a checkpoint that does not match.
@@ -806,7 +814,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = config_from_args(args)
     try:
         result = train(config)
-    except (TrainError, CheckpointError) as exc:
+    except (TrainError, CheckpointError, *user_errors()) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if int(os.environ.get("RANK", "0")) == 0:

@@ -505,3 +505,19 @@ def test_demo_end_to_end_on_a_prepared_twin(twin_root: Path, tmp_path: Path) -> 
     assert "transformer autoregressive" in result.table
     assert (tmp_path / "demo.md").is_file() and (tmp_path / "demo.csv").is_file()
     assert set(result.evaluations) == {"lstm", "transformer"}
+
+
+def test_tables_cli_on_present_data(twin_root: Path, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture) -> None:  # fmt: skip
+    from baselines.tables import main as tables_main
+
+    rc = tables_main(["--root", str(twin_root), "--out", str(tmp_path), "--quick", "--tables",
+                      "tb10,tb11", "--epochs", "1", "--max-steps-per-epoch", "1"])  # fmt: skip
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "Table 10" in text and "Table 11" in text and "synthetic twin" in text
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == [
+        "lstm_h6_cross_imu", "transformer_h6_cross_imu"
+    ]  # fmt: skip
+    records = list(csv.DictReader((tmp_path / "tables.csv").open()))
+    assert {r["imu"] for r in records} == {"vectornav"}
