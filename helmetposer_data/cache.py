@@ -985,10 +985,16 @@ def open_sequence(
     """
     path = Path(path).expanduser()
     with _open_checked(path, config, bag_sha256) as (h5, attrs):
-        imus = {name: _read_imu(group, name) for name, group in h5["imu"].items()}
-        vicon = h5["vicon"]
-        vicon_raw = ViconRaw(vicon["t"][()], vicon["p"][()], vicon["q_wxyz"][()])
-        vicon_valid = vicon["valid"][()].astype(bool)
+        try:
+            imus = {name: _read_imu(group, name) for name, group in h5["imu"].items()}
+            vicon = h5["vicon"]
+            vicon_raw = ViconRaw(vicon["t"][()], vicon["p"][()], vicon["q_wxyz"][()])
+            vicon_valid = vicon["valid"][()].astype(bool)
+        except KeyError as exc:  # a layout this version does not know: never half-read it
+            raise CacheError(
+                f"{path}: the file lacks {exc} (written by another layout); rebuild it with "
+                f"`python -m helmetposer_data.prepare --bag BAG --out {path} --force`"
+            ) from None
     return PreparedSequence(
         id=str(attrs["sequence_id"]),
         path=path,

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 from _fixtures import SEED, build_root
@@ -172,6 +173,17 @@ def test_a_corrupt_file_is_reported_and_rebuilt(synthetic_root: Path, tmp_path: 
         open_sequence(tmp_path / "nothing.h5")
     with pytest.raises(CacheError, match="no such bag file"):
         convert_bag(tmp_path / "nothing.bag", tmp_path / "x.h5")
+
+
+def test_a_file_missing_a_dataset_is_refused_with_the_fix(
+    synthetic_root: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "A_w.h5"
+    convert_bag(_bag(synthetic_root), out, imu_topics=LIVOX_ONLY)
+    with h5py.File(out, "r+") as h5:
+        del h5["imu/livox/windows/valid"]
+    with pytest.raises(CacheError, match=r"lacks .*valid.*--force"):
+        open_sequence(out)
 
 
 def test_own_topic_names(tmp_path: Path) -> None:
