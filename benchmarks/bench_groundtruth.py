@@ -38,6 +38,7 @@ from helmetposer_data import synthetic
 from helmetposer_data.bag import read_sequence
 from helmetposer_data.calibration import Calibration, calibrate
 from helmetposer_data.groundtruth import GroundTruthConfig, compute_ground_truth
+from helmetposer_data.interpolation import DEFAULT_SMOOTHING_HZ
 from helmetposer_data.metrics import evaluate_correction, oracle_report
 from helmetposer_data.preintegration import preintegrate, so3_exp
 
@@ -286,6 +287,42 @@ def run_accuracy(args) -> str:
     )
 
 
+def run_smoothing_sweep(args) -> str:
+    """Per-window label error against the Vicon smoothing setting (livox, known calibration)."""
+    root = Path(tempfile.mkdtemp(prefix="bench_gt_smooth_"))
+    settings = [None, 4.0, 6.0, 8.0, (8.0, 6.0), 12.0]
+    motions = ("A_w", "A_r", "A_c")
+    rows = {str(s): [] for s in settings}
+    for sequence_id in motions:
+        paths = synthetic.generate_sequence(root, sequence_id, duration_s=args.duration)
+        truth = synthetic.load_truth(paths.truth)
+        recording = read_sequence(paths.bag, IMUS, "/vicon/helmet", acc_units=ACC_UNITS)
+        cal = Calibration.from_known(
+            truth["livox/R_HI"], truth["livox/p_HI"], float(truth["livox/clock_offset_s"])
+        )
+        for setting in settings:
+            config = GroundTruthConfig(gravity=truth.gravity, vicon_smoothing_hz=setting)
+            gt = compute_ground_truth(recording.imus["livox"], recording.vicon, config, cal)
+            ba, bg = _true_window_bias(gt, truth, "livox")
+            v = gt.valid
+            rows[str(setting)].append(
+                f"{_rms(gt.biases.bias_gyro - bg, v):.1e} / {_rms(gt.biases.bias_acc - ba, v):.1e}"
+            )
+    lines = [
+        f"Per-window label RMS error, gyro [rad/s] / acc [m/s^2]; livox, {args.duration:.0f} s, "
+        "known calibration, midpoint.",
+        "",
+        "| Vicon low-pass (positions, rotations) [Hz] | walk | run | stairs |",
+        "| --- | --- | --- | --- |",
+    ]
+    for setting in settings:
+        name = "none (interpolating)" if setting is None else str(setting)
+        if setting == DEFAULT_SMOOTHING_HZ:
+            name = f"**{name} (default)**"
+        lines.append(f"| {name} | " + " | ".join(rows[str(setting)]) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=300.0, help="sequence length [s]")
@@ -293,8 +330,14 @@ def main() -> None:
     parser.add_argument("--imu", default="livox", choices=sorted(IMUS), help="IMU (speed)")
     parser.add_argument("--repeat", type=int, default=3, help="timing repetitions")
     parser.add_argument("--accuracy", action="store_true", help="accuracy tables instead")
+    parser.add_argument(
+        "--smoothing-sweep", action="store_true", help="label error vs Vicon smoothing instead"
+    )
     args = parser.parse_args()
-    print(run_accuracy(args) if args.accuracy else run_speed(args))
+    if args.smoothing_sweep:
+        print(run_smoothing_sweep(args))
+    else:
+        print(run_accuracy(args) if args.accuracy else run_speed(args))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@
    ``p_HI`` and the clock offset;
 2. IMU stamps moved to the Vicon clock (``t = stamp - time_offset_s``) and samples outside
    the Vicon span dropped;
-3. the Vicon pose interpolated at those times (smoothing spline) and moved to the IMU frame;
+3. the Vicon pose interpolated at those times (low-passed cubic splines) and moved to the IMU frame;
 4. windows of ``window_samples`` intervals, pre-integration at zero bias (Eq. 4-8);
 5. the ground-truth deltas (Eq. 9), per-window biases (Eq. 10, iterated), a denoised track;
 6. validity flags and a report.

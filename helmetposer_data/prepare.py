@@ -267,7 +267,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     batch = parser.add_argument_group("a dataset root")
     batch.add_argument("--root", type=Path, help="dataset root holding raw/ (writes prepared/)")
-    batch.add_argument("--sequences", nargs="+", help="ids such as A_w D_r (default: all found)")
+    batch.add_argument("--sequences", nargs="+", help="ids such as A_w,D_r or A_w D_r (default: all found)")
     batch.add_argument(
         "--workers",
         type=int,

@@ -300,8 +300,8 @@ def _as_list(value: str | Iterable[str] | None) -> list[str] | None:
     if value is None:
         return None
     if isinstance(value, str):
-        return [v for v in value.replace(" ", "").split(",") if v]
-    return [str(v) for v in value]
+        value = [value]
+    return [v for item in value for v in str(item).replace(" ", "").split(",") if v]
 
 
 def select_sequences(
