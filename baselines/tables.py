@@ -504,7 +504,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m baselines.tables``."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    wanted = [t.strip().lower() for t in args.tables.split(",")] if args.tables else None
+    known = sorted({t for e in EXPERIMENTS for t in e.tables}, key=lambda t: int(t[2:]))
+    unknown = [t for t in wanted or [] if t not in known]
+    if unknown:
+        parser.error(f"--tables: no table {','.join(unknown)}; choose from {','.join(known)}")
     settings = QUICK_SETTINGS if args.quick else TableSettings()
     overrides = {
         k: v
@@ -522,7 +528,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     root = Path(args.root).expanduser()
     if args.quick:
         ensure_quick_twin(root, settings)
-    wanted = [t.strip() for t in args.tables.split(",")] if args.tables else None
     try:
         built, md = run_tables(root, args.out, settings, wanted)
     except (TrainError, BaselineDataError, *user_errors()) as exc:

@@ -302,11 +302,20 @@ class PreparedSequence:
 
 
 def bag_sha256(path: str | os.PathLike[str]) -> str:
-    """Hex sha256 of a file, read in 1 MiB blocks."""
+    """Hex sha256 of a bag file, read in 1 MiB blocks.
+
+    For a ROS2 bag directory: of its files' relative names and bytes, in sorted order.
+    """
+    path = Path(path)
+    is_dir = path.is_dir()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if is_dir else [path]
     digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
+    for file in files:
+        if is_dir:
+            digest.update(file.relative_to(path).as_posix().encode() + b"\0")
+        with open(file, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
     return digest.hexdigest()
 
 
@@ -450,9 +459,7 @@ def _read_attrs(path: Path) -> dict[str, Any]:
         with h5py.File(path, "r") as h5:
             return {k: _from_h5_attr(v) for k, v in h5.attrs.items()}
     except OSError as exc:
-        raise CacheError(
-            f"{path}: not a readable HDF5 cache ({exc}); delete it and run the conversion again"
-        ) from None
+        raise _unreadable_error(path, exc) from None
 
 
 def stale_reason(
@@ -491,10 +498,11 @@ def stale_reason(
         topics = _topics_json(imu_topics, vicon_topic or DEFAULT_VICON_TOPIC, acc_units)
     digest = None if calibration is None else _calibration_digest(calibration)
     reason = _key_mismatch(attrs, config=config, topics_json=topics, calibration_digest=digest)
-    if reason or bag_path is None or not Path(bag_path).is_file():
+    if reason or bag_path is None or not Path(bag_path).exists():
         return reason
     stat = Path(bag_path).stat()
-    if (stat.st_size, stat.st_mtime_ns) == (
+    # A directory's size and mtime do not follow its files' contents: always hash it.
+    if Path(bag_path).is_file() and (stat.st_size, stat.st_mtime_ns) == (
         int(attrs.get("source_bag_size", -1)),
         int(attrs.get("source_bag_mtime_ns", -1)),
     ):
@@ -804,14 +812,20 @@ def convert_bag(
         ``out_path`` as a :class:`~pathlib.Path`.
 
     Raises:
-        CacheError: The bag does not exist or no IMU topic was given.
+        CacheError: The bag does not exist, ``out_path`` is the bag itself, or no IMU
+            topic was given.
         helmetposer_data.bag.BagError: The bag or a topic cannot be read.
         ValueError: Ground truth cannot be computed (calibration, interpolation errors).
     """
     bag = Path(bag_path).expanduser()
     out = Path(out_path).expanduser()
-    if not bag.is_file():
+    if not bag.exists():
         raise CacheError(f"{bag}: no such bag file; check the path (or download the sequence)")
+    if out.exists() and out.samefile(bag):
+        raise CacheError(
+            f"{out}: the output is the bag itself and would overwrite it; "
+            f"give another path, e.g. {bag.with_suffix('.h5')}"
+        )
     topics = dict(DEFAULT_IMU_TOPICS if imu_topics is None else imu_topics)
     if not topics:
         raise CacheError(f"{bag}: no IMU topic given; pass imu_topics={{'name': '/topic'}}")
@@ -927,6 +941,24 @@ def _read_imu(group: h5py.Group, name: str) -> PreparedImu:
     )
 
 
+def _unreadable_error(path: Path, exc: OSError) -> CacheError:
+    """The error for a file h5py cannot open; a ROS bag given by mistake gets its own hint."""
+    try:
+        with open(path, "rb") as handle:
+            is_bag = handle.read(13).startswith(b"#ROSBAG")
+    except OSError:
+        is_bag = False
+    if is_bag:
+        return CacheError(
+            f"{path}: this is a ROS bag, not a prepared HDF5 cache; convert it first with "
+            f"`python -m helmetposer_data.prepare --bag {path} --out OUT.h5` (or convert_bag) "
+            "and open OUT.h5"
+        )
+    return CacheError(
+        f"{path}: not a readable HDF5 cache ({exc}); delete it and run the conversion again"
+    )
+
+
 def _missing_file_error(path: Path) -> CacheError:
     return CacheError(
         f"{path}: no such cache file; create it with "
@@ -944,9 +976,7 @@ def _open_checked(
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:
-        raise CacheError(
-            f"{path}: not a readable HDF5 cache ({exc}); delete it and run the conversion again"
-        ) from None
+        raise _unreadable_error(path, exc) from None
     with h5:
         attrs = {k: _from_h5_attr(v) for k, v in h5.attrs.items()}
         reason = _key_mismatch(attrs, config=config, topics_json=None, calibration_digest=None)

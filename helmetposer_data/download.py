@@ -38,6 +38,7 @@ import inspect
 import json
 import os
 import re
+import shlex
 import shutil
 import stat
 import sys
@@ -92,6 +93,11 @@ _HASHES_NAME = ".hashes.json"
 _LOCKS_DIR = ".locks"
 _INCOMPLETE_SUFFIXES = (".part", ".crdownload", ".download", ".partial", ".tmp", ".opdownload")
 _CLI = "python -m helmetposer_data.download"
+
+
+def _cli(root: Path) -> str:
+    """The download command for ``root``, so that a suggested fix acts on the same root."""
+    return f"{_CLI} --root {shlex.quote(str(root))}"
 
 
 class DownloadError(RuntimeError):
@@ -442,7 +448,8 @@ class _HashStore:
             return {}
         except (OSError, ValueError) as exc:
             raise DownloadError(
-                f"{self.path} is unreadable ({exc}); delete it and run `{_CLI} --verify` "
+                f"{self.path} is unreadable ({exc}); delete it and run "
+                f"`{_cli(self.path.parent.parent)} --verify` "
                 "to record the hashes again"
             ) from None
         return data if isinstance(data, dict) else {}
@@ -612,8 +619,9 @@ def _inspect_file(
             f"{display}: sha256 mismatch: got {sha}, {where} says {expect.sha256}. "
             "The file is corrupt or a different version. "
             + (
-                f"If you trust the new file, delete its entry from {_HASHES_NAME} and run "
-                f"`{_CLI} --verify`. "
+                f"If you trust the new file, rename it back to {path.name} (see below), "
+                f"delete its entry from {_HASHES_NAME} and run "
+                f"`{_cli(path.parent.parent)} --verify`. "
                 if expect.origin == "recorded"
                 else ""
             )
@@ -1436,7 +1444,7 @@ def _check_installed(
         )
     else:
         expect = _Expect(pkg.size if pkg else None, None, "")
-    advice = f"Download it again with `{_CLI} --sequences {seq.id}`."
+    advice = f"Download it again with `{_cli(run.root)} --sequences {seq.id}`."
     sha = _inspect_or_quarantine(target, target, str(target), expect, advice, run.ui, hash_it=True)
     assert sha is not None
     run.hashes.put(target.name, sha, target, rec["source"] if rec else "found on disk")
@@ -1654,7 +1662,7 @@ def _verify_one(seq: registry.Sequence, run: _Run) -> FileResult:
             target,
             source="disk",
             detail=f"missing: {target} does not exist; download it with "
-            f"`{_CLI} --sequences {seq.id}`",
+            f"`{_cli(run.root)} --sequences {seq.id}`",
         )
     try:
         with _target_lock(run.raw, target, run.ui):
@@ -1708,7 +1716,13 @@ def _inventory_one(seq: registry.Sequence, target: Path, store: _HashStore) -> F
             return FileResult(seq.id, "verified", target, st.st_size, rec["sha256"], "disk", detail)
         why = "changed since its last check" if rec else "never checked"
         return FileResult(
-            seq.id, "present", target, st.st_size, None, "disk", f"{why}; run `{_CLI} --verify`"
+            seq.id,
+            "present",
+            target,
+            st.st_size,
+            None,
+            "disk",
+            f"{why}; run `{_cli(target.parent.parent)} --verify`",
         )
     partials = [target.with_name(target.name + ".part")]
     partials += sorted(target.parent.glob(f"{glob.escape(target.name)}.part????????.part"))

@@ -181,9 +181,12 @@ def _selected(root: Path, sequences: Iterable[str] | str | None) -> list[str]:
     found = find_raw_sequences(root)
     if sequences is None:
         if not found:
+            hint = ""
+            if any(root.glob("*.bag")):
+                hint = f"; {root} holds bags itself: give the folder above raw/, {root.parent}"
             raise FileNotFoundError(
                 f"no raw bag under {root / 'raw'}; get them with `python -m "
-                f"helmetposer_data.download --root {root}` (or --from-dir DIR)"
+                f"helmetposer_data.download --root {root}` (or --from-dir DIR){hint}"
             )
         return found
     wanted = [s.id for s in registry.select_sequences(sequences=sequences)]
@@ -267,7 +270,9 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     batch = parser.add_argument_group("a dataset root")
     batch.add_argument("--root", type=Path, help="dataset root holding raw/ (writes prepared/)")
-    batch.add_argument("--sequences", nargs="+", help="ids such as A_w,D_r or A_w D_r (default: all found)")
+    batch.add_argument(
+        "--sequences", nargs="+", help="ids such as A_w,D_r or A_w D_r (default: all found)"
+    )
     batch.add_argument(
         "--workers",
         type=int,

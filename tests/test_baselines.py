@@ -521,3 +521,6 @@ def test_tables_cli_on_present_data(twin_root: Path, tmp_path: Path,
     ]  # fmt: skip
     records = list(csv.DictReader((tmp_path / "tables.csv").open()))
     assert {r["imu"] for r in records} == {"vectornav"}
+    with pytest.raises(SystemExit):
+        tables_main(["--root", str(twin_root), "--out", str(tmp_path), "--tables", "tb99"])
+    assert "no table tb99; choose from tb3," in capsys.readouterr().err

@@ -173,6 +173,10 @@ def test_a_corrupt_file_is_reported_and_rebuilt(synthetic_root: Path, tmp_path: 
         open_sequence(tmp_path / "nothing.h5")
     with pytest.raises(CacheError, match="no such bag file"):
         convert_bag(tmp_path / "nothing.bag", tmp_path / "x.h5")
+    with pytest.raises(CacheError, match=r"this is a ROS bag.*--bag"):
+        open_sequence(_bag(synthetic_root))
+    with pytest.raises(CacheError, match="would overwrite it"):
+        convert_bag(_bag(synthetic_root), _bag(synthetic_root))
 
 
 def test_a_file_missing_a_dataset_is_refused_with_the_fix(
@@ -184,6 +188,25 @@ def test_a_file_missing_a_dataset_is_refused_with_the_fix(
         del h5["imu/livox/windows/valid"]
     with pytest.raises(CacheError, match=r"lacks .*valid.*--force"):
         open_sequence(out)
+
+
+def test_a_ros2_bag_directory_converts_and_is_kept_until_it_changes(
+    synthetic_root: Path, tmp_path: Path
+) -> None:
+    from rosbags.convert import convert
+
+    ros2 = tmp_path / "A_w_ros2"
+    convert([_bag(synthetic_root)], ros2, dst_storage="sqlite3", dst_version=8, compress=None,
+            compress_mode="file", default_typestore=None, typestore=None,
+            exclude_topics=(), include_topics=("/livox/imu", "/vicon/helmet"),
+            exclude_msgtypes=(), include_msgtypes=())  # fmt: skip
+    out = convert_bag(ros2, tmp_path / "r2.h5", imu_topics=LIVOX_ONLY)
+    ros1 = open_sequence(_h5(synthetic_root)).imu("livox")
+    np.testing.assert_array_equal(open_sequence(out).imu("livox").bias_acc, ros1.bias_acc)
+    assert stale_reason(out, bag_path=ros2) is None
+    with open(next(ros2.glob("*.db3")), "ab") as fh:
+        fh.write(b"\0")
+    assert "sha256 differs" in stale_reason(out, bag_path=ros2)
 
 
 def test_own_topic_names(tmp_path: Path) -> None:
@@ -297,6 +320,10 @@ def test_prepare_cli_root_and_bag(synthetic_root: Path, tmp_path: Path, capsys) 
     assert "prepared 1/1 sequences" in printed
     assert prepare.main(["--root", str(root), "--sequences", "A_w", "--quiet"]) == 1
     assert "python -m helmetposer_data.download --root" in capsys.readouterr().err
+    assert prepare.main(["--root", str(root), "--sequences", "D_w,A_w", "--quiet"]) == 1
+    assert "no raw bag for A_w under" in capsys.readouterr().err
+    assert prepare.main(["--root", str(root / "raw"), "--quiet"]) == 1
+    assert f"give the folder above raw/, {root}" in capsys.readouterr().err
     code = prepare.main(
         [
             "--bag",

@@ -54,6 +54,7 @@ def test_select_sequences_combines_filters():
         "B_r",
     ]
     assert [s.id for s in registry.select_sequences(sequences="b_c,A_w")] == ["A_w", "B_c"]
+    assert [s.id for s in registry.select_sequences(sequences=["b_c,A_w"])] == ["A_w", "B_c"]
     assert len(registry.select_sequences()) == 30
     with pytest.raises(RegistryError, match="no sequence matches"):
         registry.select_sequences(subjects="A", sequences="B_w")
