@@ -1598,6 +1598,8 @@ def download(
     try:
         if isinstance(source, _LocalSource):
             source.prepare()
+            if sequences is None and subjects is None and motions is None:
+                chosen = _only_found(chosen, source, raw)
         for seq in chosen:
             ui.overall.set_postfix_str(seq.id)
             results.append(_obtain(seq, run, source))
@@ -1606,6 +1608,31 @@ def download(
         ui.close()
         source.close()
     return DownloadSummary(root_path, results, list(source.unmatched), source.notes + run.notes)
+
+
+def _only_found(
+    chosen: list[registry.Sequence], source: _LocalSource, raw: Path
+) -> list[registry.Sequence]:
+    """With no selection, ``--from-dir`` imports what the folder holds; the rest is a note.
+
+    A user who downloaded a few bags in a browser asks for those, not for all 30: listing 27
+    "failures" would bury the real ones. Bags already in the root are still verified.
+    """
+    kept = [s for s in chosen if s.id in source.found or (raw / s.filename).exists()]
+    if not kept:
+        shown = "; ".join(source.unmatched[:10]) or "the folder holds no files"
+        raise DownloadError(
+            f"--from-dir {source.directory}: no file there matches a sequence id ({shown}); "
+            "name the bags like A_w.bag (or a zip of them), or pass --sequences"
+        )
+    absent = [s.id for s in chosen if s not in kept]
+    if absent:
+        source.notes.append(
+            f"{len(absent)} sequences are neither in {source.directory} nor in {raw} and were "
+            f"not imported ({', '.join(absent)}); name them with --sequences to make their "
+            "absence an error"
+        )
+    return kept
 
 
 def verify(

@@ -741,3 +741,35 @@ def test_python_dash_m_entry_point(root):
     )
     assert proc.returncode == 0, proc.stderr
     assert "30 missing" in proc.stdout
+
+
+def test_from_dir_without_a_selection_imports_what_is_there(tmp_path, root, capsys):
+    src = tmp_path / "browser"
+    src.mkdir()
+    bags = {sid: srv.make_bag_bytes(3_000 + i, i) for i, sid in enumerate(("A_w", "D_r"))}
+    for sid, data in bags.items():
+        (src / f"{sid}.bag").write_bytes(data)
+    summary = dl.download(root, from_dir=src, progress=False)
+    assert [r.sequence_id for r in summary.results] == ["A_w", "D_r"]
+    assert all(r.status == "done" for r in summary.results)
+    assert summary.ok
+    note = "\n".join(summary.notes)
+    assert "28 sequences are neither in" in note and "J_c" in note and "--sequences" in note
+    # the same through the command line: exit 0, not 28 failures
+    assert dl.main(["--root", str(root), "--from-dir", str(src), "--no-progress"]) == 0
+    # an explicit selection still makes a missing bag a failure
+    assert (
+        dl.main(
+            ["--root", str(root), "--from-dir", str(src), "--sequences", "B_w", "--no-progress"]
+        )
+        == 1
+    )
+    capsys.readouterr()
+
+
+def test_from_dir_with_nothing_matching_says_so(tmp_path, root):
+    src = tmp_path / "browser"
+    src.mkdir()
+    (src / "holiday.jpg").write_bytes(b"\xff\xd8")
+    with pytest.raises(dl.DownloadError, match=r"no file there matches a sequence id.*holiday"):
+        dl.download(root, from_dir=src, progress=False)
