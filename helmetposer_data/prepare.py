@@ -118,7 +118,7 @@ def _format_summary(sequence_id: str, summary: Mapping[str, Mapping[str, Any]]) 
     for name, s in summary.items():
         parts.append(
             f"{name}: {s['windows']} windows, {s['invalid']} invalid, "
-            f"rot. residual {s['rotation_residual_deg']:.2f} deg, "
+            f"gyro-vs-Vicon rate angle RMS {s['rotation_residual_deg']:.2f} deg, "
             f"offset {s['time_offset_ms']:+.1f} ms, lever arm {s['lever_arm_cm']:.1f} cm, "
             f"quality {s['quality']:.3f}"
         )
@@ -378,7 +378,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--out/--imu-topic/--acc-unit/--sequence-id go with --bag, not --root")
     try:
         results = _run(args)
-    except (argparse.ArgumentTypeError, FileNotFoundError, ValueError) as exc:
+    except (argparse.ArgumentTypeError, registry.RegistryError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2  # bad usage, like the other command-line tools
+    except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return _report(results)

@@ -335,6 +335,8 @@ def test_prepare_cli_root_and_bag(synthetic_root: Path, tmp_path: Path, capsys) 
         ]
     )
     assert code == 0 and open_sequence(tmp_path / "D_w.h5").imus.keys() == {"livox"}
-    assert "rot. residual" in capsys.readouterr().out
+    assert "rate angle RMS" in capsys.readouterr().out
+    assert prepare.main(["--root", str(root), "--sequences", "K_w", "--quiet"]) == 2
+    assert "subjects are A-J" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         prepare.main(["--bag", "x.bag"])
