@@ -665,7 +665,10 @@ def _train(config: TrainConfig, dist_info: _Dist, started: float) -> TrainResult
         if hasattr(sampler, "set_epoch"):
             sampler.set_epoch(epoch)
         with tqdm(
-            total=steps_per_epoch, desc=f"epoch {epoch + 1}", leave=False, disable=not show
+            total=steps_per_epoch,
+            desc=f"epoch {epoch + 1}",
+            leave=False,
+            disable=None if show else True,  # None: only on a terminal (logs get the epoch bar)
         ) as bar:
             train_losses = _train_epoch(nets, optimizers, train_loader, scaler, config, device, bar)
         val_losses = (
