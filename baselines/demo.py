@@ -17,10 +17,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import math
-import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -39,6 +36,7 @@ from baselines.data import (
     user_errors,
 )
 from baselines.evaluate import REFERENCE_ROWS, EvaluationResult, evaluate_pair
+from baselines.files import write_csv, write_text
 from baselines.train import TrainConfig, TrainError, train
 
 __all__ = ["DemoResult", "DemoSettings", "main", "prepare_demo_data", "run_demo", "summary_table"]
@@ -211,25 +209,6 @@ def summary_table(evaluations: Mapping[str, EvaluationResult], source: str) -> t
     return "\n".join(lines) + "\n", records
 
 
-def _write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
-
-
-def _write_records(path: Path, records: Sequence[Mapping[str, Any]]) -> Path:
-    columns: list[str] = []
-    for r in records:
-        columns += [k for k in r if k not in columns]
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=columns)
-    writer.writeheader()
-    writer.writerows(records)
-    return _write_text(path, buffer.getvalue())
-
-
 def run_demo(
     root: str | Path = DEFAULT_ROOT,
     out: str | Path | None = None,
@@ -270,8 +249,8 @@ def run_demo(
     seconds["total"] = time.perf_counter() - t0
     timing = ", ".join(f"{k} {v:.0f} s" for k, v in seconds.items())
     text = f"# HelmetPoser baselines demo\n\n{table}\nProtocol: `{protocol}`. Time: {timing}.\n"
-    paths["table_md"] = _write_text(out / "demo.md", text)
-    paths["table_csv"] = _write_records(out / "demo.csv", records)
+    paths["table_md"] = write_text(out / "demo.md", text)
+    paths["table_csv"] = write_csv(out / "demo.csv", records)
     return DemoResult(source, protocol, evaluations, table, paths, seconds)
 
 

@@ -24,10 +24,7 @@ Writes ``eval.md``, ``eval.csv`` and (with matplotlib) ``bias_<seq>.png`` and
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import math
-import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -46,6 +43,7 @@ from baselines.data import (
     open_split,
     user_errors,
 )
+from baselines.files import write_csv, write_text
 from baselines.inference import MODES, predict_sequence
 
 __all__ = [
@@ -291,25 +289,8 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]], title: str = "") -> str:
 
 def write_rows_csv(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     """Write rows to CSV atomically (columns :data:`CSV_COLUMNS` plus any extra keys)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     columns = list(CSV_COLUMNS) + sorted({k for r in rows for k in r} - set(CSV_COLUMNS))
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=columns)
-    writer.writeheader()
-    writer.writerows(rows)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    tmp.write_text(buffer.getvalue())
-    os.replace(tmp, path)
-    return path
-
-
-def _write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    return write_csv(path, rows, columns)
 
 
 def _stats_object(stats: Mapping[str, Any]) -> Any:
@@ -390,7 +371,7 @@ def evaluate_pair(
     if out is not None:
         out = Path(out)
         paths["csv"] = write_rows_csv(rows, out / "eval.csv")
-        paths["md"] = _write_text(out / "eval.md", markdown + "\n")
+        paths["md"] = write_text(out / "eval.md", markdown + "\n")
         if plots:
             for r in results:
                 for p in _plot_sequence(r, out, pair.model_config.kind):

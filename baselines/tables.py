@@ -33,10 +33,7 @@ tiny networks for a few epochs and limits the presets to the sequences present.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import math
-import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -57,6 +54,7 @@ from baselines.evaluate import (
     EvaluationResult,
     evaluate_pair,
 )
+from baselines.files import write_csv, write_text
 from baselines.train import LOSS_UNIT, TrainConfig, TrainError, train
 
 __all__ = [
@@ -396,24 +394,8 @@ def build_tables(
     return kept
 
 
-def _write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
-
-
 def _write_csv(path: Path, tables: Sequence[Table]) -> Path:
-    records = [r for t in tables for r in t.records]
-    columns: list[str] = []
-    for r in records:
-        columns += [k for k in r if k not in columns]
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=columns or ["table"])
-    writer.writeheader()
-    writer.writerows(records)
-    return _write_text(path, buffer.getvalue())
+    return write_csv(path, [r for t in tables for r in t.records])
 
 
 def ensure_quick_twin(root: Path, settings: TableSettings) -> list[str]:
@@ -459,7 +441,7 @@ def run_tables(
         f"# HelmetPoser baselines: the paper's Tables 3-11 regenerated\n\n"
         f"Data: **{source}** under `{root}`; {len(results)} training runs in {seconds:.0f} s.\n"
     )
-    md = _write_text(out / "tables.md", header + "\n" + "\n".join(t.markdown() for t in built))
+    md = write_text(out / "tables.md", header + "\n" + "\n".join(t.markdown() for t in built))
     _write_csv(out / "tables.csv", built)
     return built, md
 

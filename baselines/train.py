@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import csv
-import io
 import math
 import os
 import random
@@ -57,6 +55,7 @@ from baselines.data import (
     open_split,
     user_errors,
 )
+from baselines.files import write_csv
 from baselines.models import ModelConfig, build_model
 
 __all__ = [
@@ -524,18 +523,7 @@ def _check_resumable(saved: dict[str, Any], config: TrainConfig, path: Path) -> 
 
 
 def _write_losses_csv(path: Path, history: Sequence[dict[str, float]]) -> None:
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=LOSS_COLUMNS, extrasaction="ignore")
-    writer.writeheader()
-    for row in history:
-        writer.writerow(row)
-    _atomic_write_text(path, buffer.getvalue())
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_csv(path, history, LOSS_COLUMNS)
 
 
 def _sequence_lists(datasets: dict[str, Any]) -> dict[str, list[str]]:
