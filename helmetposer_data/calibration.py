@@ -34,7 +34,8 @@ Example:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -61,6 +62,7 @@ __all__ = [
     "Calibration",
     "CalibrationError",
     "calibrate",
+    "clock_prior_s",
     "procrustes_rotation",
 ]
 
@@ -263,7 +265,10 @@ def calibrate(
         gravity: Gravity magnitude [m/s^2] (``g_W = (0, 0, -gravity)``).
         estimate_lever_arm: Estimate ``p_HI`` (else zeros; the accelerometer bias is still
             fitted).
-        max_offset_s: The time offset is searched in ``[-max_offset_s, max_offset_s]``.
+        max_offset_s: The time offset is searched in ``[-max_offset_s, max_offset_s]``
+            around zero, or, when the bag's record stamps show that the IMU header stamps
+            are on another clock (a coarse offset beyond ``max_offset_s``, see
+            :func:`clock_prior_s`), around that coarse offset.
         max_gap_s: Vicon gaps longer than this are left out (see ``interpolate_vicon``).
         smoothing: Half-gain frequency [Hz] of the zero-phase low-pass applied to the Vicon
             data and, identically, to the IMU data: one value or ``(position_hz,
@@ -279,6 +284,53 @@ def calibrate(
             lever arm, or IMU and Vicon rates that do not correlate.
         InterpolationError: When the Vicon data cannot be interpolated.
     """
+    prior = clock_prior_s(imu, vicon)
+    if abs(prior) > max_offset_s:
+        # The header stamps come from different clocks (e.g. a lidar's own clock): align them
+        # coarsely through the bag's record stamps, then search +-max_offset_s around that.
+        shifted = SimpleNamespace(
+            t=np.asarray(imu.t, dtype=np.float64) - prior,
+            gyro=imu.gyro,
+            acc=imu.acc,
+            valid=getattr(imu, "valid", None),
+            topic=getattr(imu, "topic", "<imu>"),
+        )
+        fine = _calibrate(
+            shifted, vicon, gravity, estimate_lever_arm, max_offset_s, max_gap_s, smoothing
+        )
+        return replace(
+            fine,
+            time_offset_s=fine.time_offset_s + prior,
+            method=fine.method + f"+record-stamp-prior({prior:+.3f}s)",
+        )
+    return _calibrate(imu, vicon, gravity, estimate_lever_arm, max_offset_s, max_gap_s, smoothing)
+
+
+def clock_prior_s(imu: Any, vicon: Any) -> float:
+    """Coarse IMU clock offset from the bag's record stamps; 0.0 when they are not known.
+
+    Both streams are recorded by one ROS clock, so ``t_record - t`` differs between them by
+    the IMU's clock offset (plus the difference of the transport delays, milliseconds):
+    ``offset ~ median(vicon.t_record - vicon.t) - median(imu.t_record - imu.t)``.
+    """
+    imu_rec, vicon_rec = getattr(imu, "t_record", None), getattr(vicon, "t_record", None)
+    if imu_rec is None or vicon_rec is None or len(imu_rec) == 0 or len(vicon_rec) == 0:
+        return 0.0
+    imu_lag = np.median(np.asarray(imu_rec, np.float64) - np.asarray(imu.t, np.float64))
+    vicon_lag = np.median(np.asarray(vicon_rec, np.float64) - np.asarray(vicon.t, np.float64))
+    prior = float(vicon_lag - imu_lag)
+    return prior if np.isfinite(prior) else 0.0
+
+
+def _calibrate(
+    imu: Any,
+    vicon: Any,
+    gravity: float,
+    estimate_lever_arm: bool,
+    max_offset_s: float,
+    max_gap_s: float,
+    smoothing: Smoothing,
+) -> Calibration:
     position_hz, rotation_hz = smoothing_cutoffs(smoothing)
     data = _prepare_imu(imu, position_hz, rotation_hz)
     vicon_topic = str(getattr(vicon, "topic", "<vicon>"))

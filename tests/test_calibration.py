@@ -315,3 +315,27 @@ def test_euroc_real_data(euroc, mounted: bool) -> None:
     inside = (gt[:, 0] * 1e-9 >= t_imu[0]) & (gt[:, 0] * 1e-9 <= t_imu[-1])
     np.testing.assert_allclose(cal.bias_gyro, np.median(gt[inside, 11:14], 0), atol=1e-3)
     np.testing.assert_allclose(cal.bias_acc, np.median(gt[inside, 14:17], 0), atol=0.03)
+
+
+def test_imu_on_another_clock_is_aligned_through_record_stamps(twin) -> None:
+    # e.g. a Livox whose header stamps count from its own power-on, not ROS time
+    bag = pytest.importorskip("helmetposer_data.bag")
+    from dataclasses import replace
+
+    paths, truth = twin["C_w"]
+    imu = bag.read_imu(paths.bag, str(truth["livox/topic"]), acc_unit="g")
+    vicon = bag.read_vicon(paths.bag, str(truth["vicon/topic"]))
+    jump = -1_699_998_765.4321  # header clock far from the recording clock
+    far = replace(imu, t=imu.t + jump)
+    with pytest.raises(CalibrationError):  # without record stamps nothing overlaps
+        calibrate(SimpleNamespace(t=far.t, gyro=far.gyro, acc=far.acc), vicon)
+    cal = calibrate(far, vicon, gravity=truth.gravity)
+    true_offset = float(truth["livox/clock_offset_s"]) + jump
+    assert abs(cal.time_offset_s - true_offset) < 1e-3
+    assert rotation_error_deg(cal.R_HI, truth["livox/R_HI"]) < 0.2
+    assert "record-stamp-prior" in cal.method
+    from helmetposer_data.groundtruth import GroundTruthConfig, compute_ground_truth
+
+    gt = compute_ground_truth(far, vicon, GroundTruthConfig(gravity=truth.gravity))
+    assert gt.valid.mean() > 0.9
+    assert abs(gt.t[0] - vicon.t[0]) < 1.0  # the samples now live on the Vicon clock
