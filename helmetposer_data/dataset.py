@@ -63,6 +63,17 @@ logger = logging.getLogger(__name__)
 #: sample format -> (history, stride) defaults (paper Sec. III-C).
 SAMPLE_DEFAULTS: dict[str, tuple[int, int]] = {"lstm": (32, 16), "transformer": (100, 100)}
 _SAMPLES = ("lstm", "transformer", "window")
+#: Pre-integration terms at zero bias (Eq. 4-8) a window sample carries as ``preint_<name>``.
+_PREINT_TERMS = (
+    "alpha",
+    "beta",
+    "gamma_wxyz",
+    "J_alpha_ba",
+    "J_alpha_bg",
+    "J_beta_ba",
+    "J_beta_bg",
+    "J_gamma_bg",
+)
 _TARGETS = {"both": slice(0, 6), "acc": slice(0, 3), "gyro": slice(3, 6)}
 _LABELS = {
     "window": ("windows/biases/bias_acc", "windows/biases/bias_gyro"),
@@ -490,6 +501,7 @@ class HelmetPoserDataset(Dataset):
                 "windows/alpha_gt",
                 "windows/beta_gt",
                 "windows/gamma_gt_wxyz",
+                *(f"windows/preint/{name}" for name in _PREINT_TERMS),
             )
         try:
             arrays = read_arrays(path, self.imu, names)
@@ -531,6 +543,7 @@ class HelmetPoserDataset(Dataset):
             "alpha_gt": "windows/alpha_gt",
             "beta_gt": "windows/beta_gt",
             "gamma_gt_wxyz": "windows/gamma_gt_wxyz",
+            **{f"preint_{name}": f"windows/preint/{name}" for name in _PREINT_TERMS},
         }
         return {k: torch.from_numpy(np.ascontiguousarray(arrays[v])) for k, v in keys.items()}
 
@@ -596,6 +609,7 @@ class HelmetPoserDataset(Dataset):
             "alpha_gt": arrays["alpha_gt"][k],
             "beta_gt": arrays["beta_gt"][k],
             "gamma_gt_wxyz": arrays["gamma_gt_wxyz"][k],
+            **{f"preint_{name}": arrays[f"preint_{name}"][k] for name in _PREINT_TERMS},
             "window_index": data.window_index[k],
         }
         return x, data.target[k]

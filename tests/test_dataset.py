@@ -104,6 +104,30 @@ def test_window_sample_shapes_and_values(synthetic_root: Path) -> None:
     assert y.dtype == torch.float32 and seq.valid[k]
 
 
+def test_window_sample_preintegration_terms(synthetic_root: Path) -> None:
+    from helmetposer_data.preintegration import make_windows, preintegrate
+
+    ds = HelmetPoserDataset(synthetic_root, sequences="D_w", sample="window")
+    x, _ = ds[3]
+    t, acc, gyro = (x[k].numpy() for k in ("t", "acc", "gyro"))
+    one = make_windows(t, window_samples=len(t) - 1)
+    again = preintegrate(t, acc, gyro, one, scheme=ds.config.scheme)
+    np.testing.assert_allclose(x["preint_alpha"].numpy(), again.alpha[0], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(x["preint_J_beta_ba"].numpy(), again.J_beta_ba[0], atol=1e-14)
+    # the Jacobians correct the terms to first order in the bias (Eq. 10)
+    ba, bg = np.array([0.02, -0.01, 0.03]), np.array([1e-3, -2e-3, 5e-4])
+    biased = preintegrate(t, acc, gyro, one, bias_acc=ba, bias_gyro=bg, scheme=ds.config.scheme)
+    first_order = (
+        x["preint_alpha"].numpy()
+        + x["preint_J_alpha_ba"].numpy() @ ba
+        + x["preint_J_alpha_bg"].numpy() @ bg
+    )
+    correction = np.linalg.norm(biased.alpha[0] - x["preint_alpha"].numpy())
+    assert correction > 1e-3  # the bias moves alpha by millimetres ...
+    assert np.linalg.norm(first_order - biased.alpha[0]) < 0.01 * correction  # ... to 1st order
+    assert x["preint_gamma_wxyz"].shape == (4,) and x["preint_J_gamma_bg"].shape == (3, 3)
+
+
 # --------------------------------------------------------------------------- values
 
 
