@@ -466,16 +466,7 @@ def _finish_imu(decoded: _Decoded, acc_unit: str) -> ImuSamples:
         q_wxyz = _imu_orientation(
             decoded.values["quat_xyzw"][keep], None if cov0 is None else cov0[keep, 0]
         )
-    report = ReadReport(
-        path=decoded.path,
-        topic=request.topic,
-        msg_type=request.msgtype,
-        n_messages=len(decoded.record_ns),
-        n_unsorted=cleaned.n_unsorted,
-        n_duplicates=cleaned.n_duplicates,
-        n_nonfinite=int(np.count_nonzero(~valid)),
-        decoder=_decoder_name(decoded.decoders),
-    )
+    report = _report(decoded, cleaned, n_nonfinite=int(np.count_nonzero(~valid)))
     return ImuSamples(
         topic=request.topic,
         t=cleaned.t,
@@ -526,9 +517,31 @@ def _imu_orientation(quat_xyzw: np.ndarray, cov0: np.ndarray | None) -> np.ndarr
         present &= cov0 != -1.0  # REP 145: covariance[0] == -1 means "no estimate"
     if not present.any():
         return None
+    return _unit_wxyz(quat_xyzw, norm, present)
+
+
+def _unit_wxyz(quat_xyzw: np.ndarray, norm: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """ROS ``x, y, z, w`` to normalised ``w, x, y, z`` where ``use``, NaN elsewhere."""
     q_wxyz = np.full((len(quat_xyzw), 4), np.nan)
-    q_wxyz[present] = quat_xyzw[present][:, [3, 0, 1, 2]] / norm[present, None]
+    q_wxyz[use] = quat_xyzw[use][:, [3, 0, 1, 2]] / norm[use, None]
     return q_wxyz
+
+
+def _report(
+    decoded: _Decoded, cleaned: _Cleaned, n_nonfinite: int, n_bad_quaternion: int = 0
+) -> ReadReport:
+    """The reader's counts for one topic."""
+    return ReadReport(
+        path=decoded.path,
+        topic=decoded.request.topic,
+        msg_type=decoded.request.msgtype,
+        n_messages=len(decoded.record_ns),
+        n_unsorted=cleaned.n_unsorted,
+        n_duplicates=cleaned.n_duplicates,
+        n_nonfinite=n_nonfinite,
+        n_bad_quaternion=n_bad_quaternion,
+        decoder=_decoder_name(decoded.decoders),
+    )
 
 
 def _finish_vicon(decoded: _Decoded) -> ViconPoses:
@@ -541,18 +554,12 @@ def _finish_vicon(decoded: _Decoded) -> ViconPoses:
     finite = np.isfinite(p).all(axis=1) & np.isfinite(quat).all(axis=1)
     norm = np.linalg.norm(quat, axis=1)
     good_quat = finite & (norm > 0)
-    q_wxyz = np.full((len(quat), 4), np.nan)
-    q_wxyz[good_quat] = quat[good_quat][:, [3, 0, 1, 2]] / norm[good_quat, None]
-    report = ReadReport(
-        path=decoded.path,
-        topic=request.topic,
-        msg_type=request.msgtype,
-        n_messages=len(decoded.record_ns),
-        n_unsorted=cleaned.n_unsorted,
-        n_duplicates=cleaned.n_duplicates,
+    q_wxyz = _unit_wxyz(quat, norm, good_quat)
+    report = _report(
+        decoded,
+        cleaned,
         n_nonfinite=int(np.count_nonzero(~finite)),
         n_bad_quaternion=int(np.count_nonzero(finite & ~good_quat)),
-        decoder=_decoder_name(decoded.decoders),
     )
     return ViconPoses(
         topic=request.topic,
