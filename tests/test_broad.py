@@ -34,8 +34,10 @@ ISSUE_COLUMN = {
 MAX_NON_GAP_SHARE = 0.02
 #: Measured shortfalls left open (issue 14), ``python benchmarks/bench_broad.py``.
 KNOWN_SHORT = {
-    "03": "gyro label RMS 8.13 mrad/s against 8.1 ('auto' keeps 15.3/18.5 Hz; no smoothing and no "
-    "screening give 8.08 on this branch); every other figure of 03 meets the issue",
+    "03": "gyro label RMS 8.13 mrad/s against 8.1 (no smoothing, no screening: 8.08). Two parts, "
+    "measured: the 18.5 Hz rotation low-pass (no rotation smoothing: 8.10; no fixed cut-off "
+    "12-24 Hz gets below 8.12) and the calibration fitted on the Vicon without the screen's "
+    "candidate intervals (screen_windows=False: 8.11 / 8.08); every other figure meets the issue",
 }
 
 
