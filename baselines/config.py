@@ -237,24 +237,26 @@ class DataConfig:
             problems.append(f"feed {self.feed!r} is unknown; use one of {list(FEEDS)}")
         if self.anchor not in ANCHORS:
             problems.append(f"anchor {self.anchor!r} is unknown; use one of {list(ANCHORS)}")
-        if self.sample.kind == "window":
-            problems.append("sample kind 'window' has no history; use 'lstm' or 'transformer'")
+        if self.sample.kind == "preintegration":
+            problems.append(
+                "sample kind 'preintegration' has no history; use 'lstm' or 'transformer'"
+            )
         if self.sample.input_samples > self.groundtruth.window_intervals + 1:
             problems.append(
                 f"input_samples {self.sample.input_samples} exceeds the "
                 f"{self.groundtruth.window_intervals + 1} samples of a window"
             )
-        if self.sample.label == "corrected":
+        if self.sample.label == "intrinsics_corrected":
             problems.append(
-                "label 'corrected' is the bias of intrinsics-corrected measurements, but the "
-                "baselines score Δα on the raw ones; use label 'window'"
+                "label 'intrinsics_corrected' is the bias of intrinsics-corrected measurements, "
+                "but the baselines score Δα on the raw ones; use label 'per_window'"
             )
-        if self.sample.label == "denoised" and self.feed != "imu-only":
+        if self.sample.label == "denoised_track" and self.feed != "imu-only":
             # The baselines build their bias inputs (previous label, Kalman anchor) from the
             # label series itself; the two-sided denoised track would hand them the target.
             problems.append(
-                "label 'denoised' with a bias input would feed the network the two-sided "
-                "track (the target and the future); use label 'window' or feed 'imu-only'"
+                "label 'denoised_track' with a bias input would feed the network the two-sided "
+                "track (the target and the future); use label 'per_window' or feed 'imu-only'"
             )
         _check(problems, "DataConfig")
 

@@ -4,17 +4,18 @@ Every option that is not given keeps the value of the preset it starts from
 (:data:`baselines.presets.PAPER`, ``--quick``: :data:`~baselines.presets.QUICK`, the demo's
 :func:`~baselines.presets.demo_run`, the tables' plans), so the presets stay the one owner of
 the defaults. The ground-truth options (``--settings``, ``--gravity``, ``--window-intervals``,
-``--intrinsics``, ``--label-kind``) are :mod:`helmetposer_data.options`', the same as
+``--intrinsics``, ``--corrected-labels``) are :mod:`helmetposer_data.options`', the same as
 ``prepare``'s and ``export``'s.
 """
 
 from __future__ import annotations
 
 import argparse
+import warnings
 from dataclasses import replace
 
 from baselines.config import ANCHORS, FEEDS, HEADS, Feed, RunConfig
-from helmetposer_data.config import FRAMES, INPUT_WINDOWS, LABELS
+from helmetposer_data.config import DEPRECATED_LABELS, FRAMES, INPUT_WINDOWS, LABELS
 from helmetposer_data.errors import HelmetPoserError
 from helmetposer_data.options import add_groundtruth_options, groundtruth_from_options
 
@@ -49,6 +50,19 @@ def parse_feeds(text: str) -> tuple[Feed, ...]:
     return chosen  # type: ignore[return-value]
 
 
+def _label_option(text: str) -> str:
+    """``--label``: a label of :data:`~helmetposer_data.config.LABELS`; old values warn."""
+    if text in DEPRECATED_LABELS:
+        warnings.warn(
+            f"--label {text} is now --label {DEPRECATED_LABELS[text]}; the old spelling goes in "
+            "the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return DEPRECATED_LABELS[text]
+    return text
+
+
 def add_sample_options(p: argparse.ArgumentParser) -> None:
     """Add the sample-layout options (history, stride, input window, frame, label)."""
     g = p.add_argument_group("samples")
@@ -60,13 +74,14 @@ def add_sample_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--stride", type=int, default=None, help="windows between samples")
     g.add_argument(
-        "--window",
         "--input-samples",
         dest="input_samples",
         type=int,
         default=None,
-        help="w: IMU samples of each window fed per step (10)",
+        help="w: IMU samples of each pre-integration window fed per step (10)",
     )
+    # the older name of --input-samples (one release): "window" says neither which nor what
+    g.add_argument("--window", dest="window_samples", type=int, help=argparse.SUPPRESS)
     g.add_argument(
         "--input-window",
         choices=INPUT_WINDOWS,
@@ -80,13 +95,30 @@ def add_sample_options(p: argparse.ArgumentParser) -> None:
         default=None,
         help="imu (paper) or helmet (cross-IMU protocols always use helmet)",
     )
-    g.add_argument("--label", choices=LABELS, default=None)
+    g.add_argument(
+        "--label",
+        type=_label_option,
+        choices=LABELS,
+        default=None,
+        help="per_window: the Eq. 10 label of each window (paper); denoised_track: the "
+        "denoised bias track; intrinsics_corrected: the bias of intrinsics-corrected "
+        "measurements",
+    )
 
 
 def sample_changes(args: argparse.Namespace) -> dict[str, object]:
     """The :class:`~helmetposer_data.config.SampleSettings` fields the options give."""
     keys = ("input_samples", "input_window", "frame", "label")
-    return {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
+    changes = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
+    if getattr(args, "window_samples", None) is not None:
+        warnings.warn(
+            "--window is now --input-samples (the samples of each pre-integration window fed "
+            "per step); --window goes in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        changes.setdefault("input_samples", args.window_samples)
+    return changes
 
 
 def add_optim_options(p: argparse.ArgumentParser) -> None:

@@ -7,9 +7,14 @@ Measures, on synthetic sequences (``helmetposer_data.synthetic``):
 2. time to open the prepared dataset (all N sequences; with N = 30 also the paper's test
    split, whose statistics come from the 27 training files);
 3. samples/s of ``HelmetPoserDataset`` (``sample="lstm"``, history 32 stride 16) against a
-   baseline that indexes in-memory tensors holding the very same samples, side by side:
-   single process (``ds[i]``) and DataLoader with 2 workers (batch 64);
-4. resident memory (psutil RSS) added by opening the dataset (lstm and window formats).
+   baseline that indexes in-memory tensors holding the very same samples (the same fields,
+   dtypes, shapes and values: checked before timing), side by side: single process
+   (``ds[i]``) and DataLoader with 2 workers (batch 64). The two are timed in alternating
+   rounds (``--rounds``, default 9) and the ratio of each round's pair is reported as median
+   and min-max: on a shared box a single pair can be off by 20 % either way. The single
+   process figures are process CPU time (``time.process_time``: what another process's load
+   does not add), the DataLoader figures wall time (its workers are other processes);
+4. resident memory (psutil RSS) added by opening the dataset (lstm and preintegration kinds).
 
 ``--profile N`` instead splits the prepare path of the first N sequences into its phases,
 each timed on its own in one process: bag sha256, bag read, ground truth per IMU, HDF5 write
@@ -38,9 +43,11 @@ import argparse
 import gc
 import os
 import shutil
+import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -88,33 +95,77 @@ class InMemoryTensors(Dataset):
         return {k: v[i] for k, v in self.x.items()}, self.y[i]
 
 
+def _check_same_samples(ds: Dataset, baseline: Dataset) -> None:
+    """The baseline is a fair one: every sample has the same fields, dtypes and values."""
+    for i in range(len(ds)):
+        (x, y), (bx, by) = ds[i], baseline[i]
+        same = list(x) == list(bx) and all(
+            x[k].dtype == bx[k].dtype
+            and x[k].is_contiguous() == bx[k].is_contiguous()
+            and torch.equal(x[k], bx[k])
+            for k in x
+        )
+        if not (same and y.dtype == by.dtype and torch.equal(y, by)):
+            raise SystemExit(f"sample {i}: the in-memory baseline differs from the dataset")
+
+
 def _rss_mb() -> float:
     gc.collect()
     return psutil.Process().memory_info().rss / 2**20
 
 
-def _indexing_rate(ds: Dataset, min_seconds: float = 1.0) -> float:
-    n, started = 0, time.perf_counter()
+def _indexing_rate(ds: Dataset, min_seconds: float = 0.3) -> float:
+    """Samples/s of ``ds[i]`` over all i, repeated for ``min_seconds`` of process CPU time."""
+    n, started = 0, time.process_time()
     while True:
         for i in range(len(ds)):
             ds[i]
         n += len(ds)
-        elapsed = time.perf_counter() - started
+        elapsed = time.process_time() - started
         if elapsed >= min_seconds:
             return n / elapsed
 
 
-def _loader_rate(ds: Dataset, workers: int, epochs: int = 3) -> float:
+def _loader(ds: Dataset, workers: int) -> DataLoader:
     loader = DataLoader(
         ds, batch_size=64, shuffle=True, num_workers=workers, persistent_workers=workers > 0
     )
     for _ in loader:  # warm-up epoch: starts the workers
         pass
+    return loader
+
+
+def _loader_rate(loader: DataLoader, epochs: int = 3) -> float:
+    """Samples/s (wall time) of ``epochs`` epochs of a warm loader."""
     started = time.perf_counter()
     for _ in range(epochs):
         for _ in loader:
             pass
-    return epochs * len(ds) / (time.perf_counter() - started)
+    return epochs * len(loader.dataset) / (time.perf_counter() - started)  # type: ignore[arg-type]
+
+
+def _side_by_side(
+    rate: Callable[[object], float], ds: object, baseline: object, rounds: int
+) -> tuple[float, float, list[float]]:
+    """Median rates of ``ds`` and ``baseline`` timed in alternating rounds, and each
+    round's ratio (which of the two goes first alternates too)."""
+    mine, theirs, ratios = [], [], []
+    for r in range(rounds):
+        if r % 2:
+            b, a = rate(baseline), rate(ds)
+        else:
+            a, b = rate(ds), rate(baseline)
+        mine.append(a)
+        theirs.append(b)
+        ratios.append(a / b)
+    return statistics.median(mine), statistics.median(theirs), ratios
+
+
+def _spread(ratios: list[float]) -> str:
+    return (
+        f"ratio median {statistics.median(ratios):.2f} (min {min(ratios):.2f}, max "
+        f"{max(ratios):.2f}, {len(ratios)} alternating rounds)"
+    )
 
 
 def _generate(root: Path, ids: list[str], duration: float, workers: int) -> float:
@@ -213,6 +264,7 @@ def main() -> None:
     parser.add_argument(
         "--blas-threads", metavar="N", help="BLAS threads per process (set before numpy loads)"
     )
+    parser.add_argument("--rounds", type=int, default=9, help="alternating rounds per ratio")
     args = parser.parse_args()
 
     ids = list(registry.SEQUENCES)[: args.sequences]
@@ -256,23 +308,25 @@ def main() -> None:
             f"{len(test)} samples"
         )
     rss1 = _rss_mb()
-    t_window, windows = _open_time(root, sequences=ids, sample="window")
+    t_window, windows = _open_time(root, sequences=ids, sample="preintegration")
     print(
-        f"open {len(ids)} sequences (window): {t_window:.2f} s; RSS "
+        f"open {len(ids)} sequences (preintegration): {t_window:.2f} s; RSS "
         f"+{_rss_mb() - rss1:.0f} MiB; {len(windows)} samples"
     )
     del windows
 
     baseline = InMemoryTensors(ds)
-    r_ds, r_base = _indexing_rate(ds), _indexing_rate(baseline)
+    _check_same_samples(ds, baseline)
+    r_ds, r_base, ratios = _side_by_side(_indexing_rate, ds, baseline, args.rounds)  # type: ignore[arg-type]
     print(
-        f"single process: dataset {r_ds:,.0f} samples/s, in-memory tensors {r_base:,.0f} "
-        f"samples/s, ratio {r_ds / r_base:.2f}"
+        f"single process (CPU time): dataset {r_ds:,.0f} samples/s, in-memory tensors "
+        f"{r_base:,.0f} samples/s, {_spread(ratios)}"
     )
-    l_ds, l_base = _loader_rate(ds, 2), _loader_rate(baseline, 2)
+    loaders = _loader(ds, 2), _loader(baseline, 2)
+    l_ds, l_base, ratios = _side_by_side(_loader_rate, *loaders, args.rounds)  # type: ignore[arg-type]
     print(
-        f"DataLoader 2 workers, batch 64: dataset {l_ds:,.0f} samples/s, in-memory tensors "
-        f"{l_base:,.0f} samples/s, ratio {l_ds / l_base:.2f}"
+        f"DataLoader 2 workers, batch 64 (wall time): dataset {l_ds:,.0f} samples/s, in-memory "
+        f"tensors {l_base:,.0f} samples/s, {_spread(ratios)}"
     )
     if tmp is not None:
         tmp.cleanup()

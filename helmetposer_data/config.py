@@ -11,6 +11,18 @@ Two settings objects, one per concern:
   the ``input_samples`` fed per window, history and stride, target, label, normalisation).
   These do not touch the prepared files.
 
+Names that say which window and which label (issue 16; the old spellings keep working for one
+release with a ``DeprecationWarning`` naming the new one, settings files and prepared files
+written by older versions included, see :func:`migrate_settings_file`):
+
+- ``GroundTruthConfig.corrected_labels`` (bool; was ``label_kind="paper" | "corrected"``):
+  also compute the labels of the intrinsics-corrected measurements.
+- ``SampleSettings.label``: ``"per_window"`` (the Eq. 10 label of each pre-integration
+  window; was ``"window"``), ``"denoised_track"`` (was ``"denoised"``),
+  ``"intrinsics_corrected"`` (was ``"corrected"``).
+- ``SampleSettings.kind="preintegration"`` (was ``"window"``): one pre-integration window,
+  all its IMU samples and its ground-truth pre-integration terms, in physical units.
+
 The two windows are named apart on purpose: ``GroundTruthConfig.window_intervals`` is the
 pre-integration window (100 IMU intervals = 0.5 s at 200 Hz, paper Sec. III-B);
 ``SampleSettings.input_samples`` is the number of IMU samples of each window a network sees
@@ -27,13 +39,15 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
-from collections.abc import Mapping
+import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal, TypeVar, cast, get_args
+from typing import Any, Literal, TypeVar, cast, get_args
 
 from helmetposer_data.errors import HelmetPoserError
 from helmetposer_data.registry import DEFAULT_GRAVITY
@@ -42,6 +56,8 @@ __all__ = [
     "CALIBRATION_SMOOTHING_HZ",
     "DEFAULT_DENOISE_TIMESCALE_S",
     "DEFAULT_SMOOTHING_HZ",
+    "DEPRECATED_LABELS",
+    "DEPRECATED_SAMPLE_KINDS",
     "FRAMES",
     "INPUT_WINDOWS",
     "INTRINSICS_MODES",
@@ -64,7 +80,9 @@ __all__ = [
     "Scheme",
     "Smoothing",
     "Target",
+    "migrate_settings_file",
     "read_settings_file",
+    "sample_kind",
     "settings_from_json",
 ]
 
@@ -82,9 +100,8 @@ IntrinsicsMode = Literal["off", "estimate"]
 #: combined over the recordings of one device (:mod:`helmetposer_data.groundtruth.intrinsics`).
 INTRINSICS_MODES: tuple[IntrinsicsMode, ...] = get_args(IntrinsicsMode)
 LabelKind = Literal["paper", "corrected"]
-#: ``paper``: Eq. 10, a constant per window that absorbs every error (bias, scale,
-#: cross-axis, temperature); ``corrected``: also the additive bias of the measurements
-#: corrected with the estimated intrinsics (needs ``intrinsics="estimate"``).
+#: Deprecated (one release): the values of the former ``GroundTruthConfig.label_kind``, now
+#: the boolean ``corrected_labels`` (``"paper"`` = False, ``"corrected"`` = True).
 LABEL_KINDS: tuple[LabelKind, ...] = get_args(LabelKind)
 
 #: Vicon low-pass cutoff(s) [Hz]: one value for positions and rotations, a
@@ -105,8 +122,12 @@ CALIBRATION_SMOOTHING_HZ: tuple[float, float] = (8.0, 6.0)
 #: Gaussian timescale (sigma) of the denoised bias track [s].
 DEFAULT_DENOISE_TIMESCALE_S = 10.0
 
-SampleKind = Literal["lstm", "transformer", "window"]
+SampleKind = Literal["lstm", "transformer", "preintegration"]
+#: ``lstm`` / ``transformer``: histories of windows for the networks; ``preintegration``: one
+#: pre-integration window with all its samples and ground-truth terms, physical units.
 SAMPLE_KINDS: tuple[SampleKind, ...] = get_args(SampleKind)
+#: Old sample kinds -> new (accepted with a DeprecationWarning for one release).
+DEPRECATED_SAMPLE_KINDS: dict[str, SampleKind] = {"window": "preintegration"}
 #: sample kind -> (history, stride) defaults (paper Sec. III-C): LSTM histories of 32 windows
 #: with 50 % overlap, Transformer histories of 100 windows without overlap.
 SAMPLE_DEFAULTS: dict[str, tuple[int, int]] = {"lstm": (32, 16), "transformer": (100, 100)}
@@ -122,17 +143,92 @@ InputWindow = Literal["last", "all", "pooled"]
 #: ``all``: every sample of the window (``window_intervals + 1``); ``pooled``: the whole window
 #: averaged over ``input_samples`` equal chunks (same shape as ``last``, sees the whole window).
 INPUT_WINDOWS: tuple[InputWindow, ...] = get_args(InputWindow)
-Label = Literal["window", "denoised", "corrected"]
-#: ``window``: the per-window bias of paper Eq. 10; ``denoised``: the denoised bias track;
-#: ``corrected``: the additive bias after correcting the measurements with the estimated
-#: intrinsics (needs ``GroundTruthConfig(intrinsics="estimate", label_kind="corrected")``).
+Label = Literal["per_window", "denoised_track", "intrinsics_corrected"]
+#: ``per_window``: the bias of each pre-integration window, paper Eq. 10; ``denoised_track``:
+#: the denoised bias track; ``intrinsics_corrected``: the additive bias after correcting the
+#: measurements with the estimated intrinsics (needs
+#: ``GroundTruthConfig(intrinsics="estimate", corrected_labels=True)``).
 LABELS: tuple[Label, ...] = get_args(Label)
+#: Old label values -> new (accepted with a DeprecationWarning for one release).
+DEPRECATED_LABELS: dict[str, Label] = {
+    "window": "per_window",
+    "denoised": "denoised_track",
+    "corrected": "intrinsics_corrected",
+}
 
 _T = TypeVar("_T")
 
 
 class ConfigError(HelmetPoserError, ValueError):
     """A setting out of range or of the wrong kind (the message lists every problem)."""
+
+
+def _deprecated(message: str, stacklevel: int) -> None:
+    """A DeprecationWarning for an old spelling, attributed ``stacklevel`` frames up."""
+    warnings.warn(
+        f"{message}; the old spelling goes in the next release",
+        DeprecationWarning,
+        stacklevel=stacklevel + 1,
+    )
+
+
+def _renamed_value(
+    owner: str, field: str, value: object, renames: Mapping[str, str], stacklevel: int
+) -> object:
+    """``value``, or its new spelling (with a DeprecationWarning) when it is an old one."""
+    if isinstance(value, str) and value in renames:
+        new = renames[value]
+        _deprecated(f"{owner} {field}={value!r} is now {field}={new!r}", stacklevel + 1)
+        return new
+    return value
+
+
+def sample_kind(name: str, *, stacklevel: int = 2) -> SampleKind:
+    """The sample kind ``name`` (case and blanks ignored; old kinds warn and map).
+
+    Args:
+        name: ``"lstm"``, ``"transformer"`` or ``"preintegration"`` (``"window"``: its older
+            name, accepted for one release with a DeprecationWarning).
+        stacklevel: Where the warning points, as for :func:`warnings.warn` called by the caller.
+
+    Raises:
+        ConfigError: Not a sample kind.
+    """
+    kind = _renamed_value(
+        "sample kind", "kind", str(name).strip().lower(), DEPRECATED_SAMPLE_KINDS, stacklevel + 1
+    )
+    if kind not in SAMPLE_KINDS:
+        raise ConfigError(f"sample kind {name!r} is not one of {list(SAMPLE_KINDS)}")
+    return kind
+
+
+def _corrected_from_label_kind(label_kind: object, where: str, hint: str, stacklevel: int) -> bool:
+    """``corrected_labels`` for a value of the former ``label_kind`` (warns)."""
+    if label_kind not in LABEL_KINDS:
+        raise ConfigError(
+            f"{where}: label_kind {label_kind!r} is not one of {list(LABEL_KINDS)} (label_kind "
+            "is now the boolean corrected_labels)"
+        )
+    corrected = label_kind == "corrected"
+    _deprecated(
+        f"{where}: label_kind={label_kind!r} is now corrected_labels={corrected}{hint}",
+        stacklevel + 1,
+    )
+    return corrected
+
+
+def _migrated_settings(
+    data: Mapping[str, object], where: str, hint: str, stacklevel: int
+) -> dict[str, object]:
+    """Settings fields in this version's spelling (``label_kind`` -> ``corrected_labels``)."""
+    out = dict(data)
+    if "label_kind" in out:
+        corrected = _corrected_from_label_kind(out.pop("label_kind"), where, hint, stacklevel + 1)
+        if out.setdefault("corrected_labels", corrected) != corrected:
+            raise ConfigError(
+                f"{where}: label_kind and corrected_labels disagree; keep corrected_labels only"
+            )
+    return out
 
 
 def _positive_int(value: object, name: str, problems: list[str]) -> None:
@@ -203,10 +299,12 @@ class GroundTruthConfig:
             intrinsics (scale and cross-axis) estimated per recording against the Vicon
             truth, jointly with a correction of the lever arm (which an estimated
             calibration then uses), and reported (``GroundTruth.intrinsics``).
-        label_kind: ``"paper"`` (Eq. 10 labels only, the default) or ``"corrected"``: also
-            the labels of the measurements corrected with the estimated intrinsics (the
-            additive bias, ``GroundTruth.corrected``); needs ``intrinsics="estimate"``.
-            The paper labels are always computed.
+        corrected_labels: Also compute the labels of the measurements corrected with the
+            estimated intrinsics (the additive bias, ``GroundTruth.corrected``); needs
+            ``intrinsics="estimate"``. False (the default): the Eq. 10 labels only, which are
+            always computed. Formerly ``label_kind="paper" | "corrected"`` (still accepted as
+            a keyword, in ``from_dict`` and in files, for one release, with a
+            DeprecationWarning).
     """
 
     gravity: float = DEFAULT_GRAVITY
@@ -228,16 +326,17 @@ class GroundTruthConfig:
     screen_z_residual: float = 6.0
     screen_z_box: float = 6.0
     intrinsics: IntrinsicsMode = "off"
-    label_kind: LabelKind = "paper"
+    corrected_labels: bool = False
 
     def __post_init__(self) -> None:
         problems: list[str] = []
         _choice(self.scheme, SCHEMES, "scheme", problems)
         _choice(self.intrinsics, INTRINSICS_MODES, "intrinsics", problems)
-        _choice(self.label_kind, LABEL_KINDS, "label_kind", problems)
-        if self.label_kind == "corrected" and self.intrinsics != "estimate":
+        if not isinstance(self.corrected_labels, bool):
+            problems.append(f"corrected_labels must be a bool, not {self.corrected_labels!r}")
+        elif self.corrected_labels and self.intrinsics != "estimate":
             problems.append(
-                "label_kind='corrected' needs intrinsics='estimate' (the labels are solved on "
+                "corrected_labels=True needs intrinsics='estimate' (the labels are solved on "
                 "measurements corrected with the estimated intrinsics)"
             )
         _positive(self.tilt_knot_s, "tilt_knot_s", "s", problems)
@@ -253,6 +352,12 @@ class GroundTruthConfig:
         _positive(self.max_offset_s, "max_offset_s", "s", problems)
         _raise(type(self), problems)
 
+    @property
+    def label_kind(self) -> LabelKind:
+        """Deprecated: ``"corrected"`` where :attr:`corrected_labels`, else ``"paper"``."""
+        _deprecated("GroundTruthConfig.label_kind is now corrected_labels (a bool)", 2)
+        return "corrected" if self.corrected_labels else "paper"
+
     def to_dict(self) -> dict[str, object]:
         """Plain-Python representation (JSON / HDF5 attribute friendly)."""
         return asdict(self)
@@ -261,14 +366,23 @@ class GroundTruthConfig:
     def from_dict(cls, data: Mapping[str, object]) -> GroundTruthConfig:
         """Inverse of :meth:`to_dict` (JSON lists become tuples); unknown keys raise.
 
+        The former ``label_kind`` key is read as ``corrected_labels`` (DeprecationWarning).
+
         Raises:
             ConfigError: An unknown key or a value out of range.
         """
-        return _from_mapping(cls, data)
+        return _from_mapping(cls, _migrated_settings(data, "GroundTruthConfig.from_dict", "", 2))
 
     def fingerprint(self) -> str:
-        """Stable 12-hex-digit hash of the settings and :data:`PIPELINE_VERSION`."""
-        payload = {"pipeline_version": PIPELINE_VERSION, **self.to_dict()}
+        """Stable 12-hex-digit hash of the settings and :data:`PIPELINE_VERSION`.
+
+        ``corrected_labels`` enters as the former ``label_kind`` (``"paper"`` /
+        ``"corrected"``), so the rename kept every fingerprint, and with it every prepared
+        slot, as it was.
+        """
+        fields = self.to_dict()
+        fields["label_kind"] = "corrected" if fields.pop("corrected_labels") else "paper"
+        payload = {"pipeline_version": PIPELINE_VERSION, **fields}
         text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=float)
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -285,25 +399,46 @@ class GroundTruthConfig:
         return ", ".join(f"{k}={v[1]!r}" for k, v in sorted(changed.items()))
 
 
+def _accept_label_kind(cls: type[_T]) -> type[_T]:
+    """Let ``cls(..., label_kind=...)`` keep working for one release (it warns)."""
+    init = cast(Callable[..., None], cls.__init__)
+
+    @functools.wraps(init)
+    def __init__(self: Any, *args: Any, label_kind: object = None, **kwargs: Any) -> None:  # noqa: N807
+        if label_kind is not None:  # given, it wins (dataclasses.replace passes every field)
+            kwargs["corrected_labels"] = _corrected_from_label_kind(label_kind, cls.__name__, "", 2)
+        init(self, *args, **kwargs)
+
+    setattr(cls, "__init__", __init__)  # noqa: B010 (mypy: no method assignment)
+    return cls
+
+
+_accept_label_kind(GroundTruthConfig)
+
+
 @dataclass(frozen=True)
 class SampleSettings:
     """How prepared windows become samples of ``HelmetPoserDataset``.
 
     Attributes:
         kind: ``"lstm"`` (histories of 32 windows, stride 16), ``"transformer"`` (100 windows,
-            no overlap) or ``"window"`` (one window with all its samples and pre-integration
-            terms, in physical units).
+            no overlap) or ``"preintegration"`` (one pre-integration window with all its
+            samples and ground-truth pre-integration terms, in physical units; formerly
+            ``"window"``).
         input_samples: IMU samples of each window fed to a network: the last ``w`` samples
             (paper: 10). At most ``window_intervals + 1``.
         input_window: Which samples of the window: ``last`` (the paper), ``all`` or
             ``pooled`` (see :data:`INPUT_WINDOWS`).
         frame: ``imu`` (the paper) or ``helmet`` (inputs and labels rotated by ``R_HI``).
-        history: Windows per sample; None takes :data:`SAMPLE_DEFAULTS` (1 for ``window``).
+        history: Windows per sample; None takes :data:`SAMPLE_DEFAULTS` (1 for
+            ``preintegration``).
         stride: Windows between sample starts; None: 16 for lstm (half a custom history),
             the history for transformer.
         target: ``"both"`` (6 channels), ``"acc"`` or ``"gyro"`` (3 channels).
-        label: ``"window"`` (Eq. 10), ``"denoised"`` (the denoised track) or
-            ``"corrected"`` (the additive bias of intrinsics-corrected measurements).
+        label: ``"per_window"`` (the Eq. 10 label of each window), ``"denoised_track"`` (the
+            denoised bias track) or ``"intrinsics_corrected"`` (the additive bias of
+            intrinsics-corrected measurements). The former values ``"window"``,
+            ``"denoised"``, ``"corrected"`` are accepted for one release (they warn).
         normalize: Normalise ``imu`` and ``prev_bias`` with the training statistics.
     """
 
@@ -314,10 +449,14 @@ class SampleSettings:
     history: int | None = None
     stride: int | None = None
     target: Target = "both"
-    label: Label = "window"
+    label: Label = "per_window"
     normalize: bool = True
 
     def __post_init__(self) -> None:
+        # __post_init__ <- __init__ <- the caller: stacklevel 3 points at the caller
+        for name, renames in (("kind", DEPRECATED_SAMPLE_KINDS), ("label", DEPRECATED_LABELS)):
+            value = _renamed_value("SampleSettings", name, getattr(self, name), renames, 3)
+            object.__setattr__(self, name, value)
         problems: list[str] = []
         _choice(self.kind, SAMPLE_KINDS, "kind", problems)
         _choice(self.target, TARGETS, "target", problems)
@@ -329,12 +468,12 @@ class SampleSettings:
             value = getattr(self, name)
             if value is not None:
                 _positive_int(value, name, problems)
-                if self.kind == "window":
+                if self.kind == "preintegration":
                     problems.append(f"{name} applies to kind='lstm'/'transformer' only")
         _raise(type(self), problems)
 
     def _history_and_stride(self) -> tuple[int, int]:
-        if self.kind == "window":
+        if self.kind == "preintegration":
             return 1, 1
         default_history, default_stride = SAMPLE_DEFAULTS[self.kind]
         history = default_history if self.history is None else self.history
@@ -360,8 +499,18 @@ class SampleSettings:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, object]) -> SampleSettings:
-        """Inverse of :meth:`to_dict`; unknown keys raise ``ConfigError``."""
-        return _from_mapping(cls, data)
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ConfigError``.
+
+        Former values (``kind="window"``, ``label="window"`` ...; a checkpoint of an older
+        release) are read in the new spelling with a DeprecationWarning.
+        """
+        values = dict(data)
+        for name, renames in (("kind", DEPRECATED_SAMPLE_KINDS), ("label", DEPRECATED_LABELS)):
+            if name in values:
+                values[name] = _renamed_value(
+                    "saved SampleSettings", name, values[name], renames, 2
+                )
+        return _from_mapping(cls, values)
 
 
 def settings_from_json(text: str, *, where: str = "settings") -> GroundTruthConfig:
@@ -389,6 +538,13 @@ def settings_from_json(text: str, *, where: str = "settings") -> GroundTruthConf
             f"{where}: expected a JSON object of GroundTruthConfig fields "
             "(GroundTruthConfig.to_dict() or a prepared slot's settings.json)"
         )
+    hint = (
+        "; the file stays readable for one release: rewrite it with "
+        "helmetposer_data.config.migrate_settings_file(path)"
+        if Path(where).suffix == ".json"
+        else " (written by an older release)"
+    )
+    data = _migrated_settings(data, where, hint, 2)
     try:
         return GroundTruthConfig.from_dict(data)
     except ConfigError as exc:
@@ -410,3 +566,40 @@ def read_settings_file(path: str | os.PathLike[str]) -> GroundTruthConfig:
     except OSError as exc:
         raise ConfigError(f"{file}: cannot read the settings file ({exc})") from None
     return settings_from_json(text, where=str(file))
+
+
+def migrate_settings_file(path: str | os.PathLike[str]) -> bool:
+    """Rewrite a settings JSON file of an older release in this release's spelling.
+
+    Takes the files :func:`read_settings_file` reads (a :meth:`GroundTruthConfig.to_dict`
+    object or a prepared slot's ``settings.json``). ``label_kind`` becomes
+    ``corrected_labels``; the fingerprint, and so the slot, stays the same. The file is
+    replaced atomically (:mod:`helmetposer_data.atomic`).
+
+    Args:
+        path: The JSON file.
+
+    Returns:
+        True if the file was rewritten, False if it was current already.
+
+    Raises:
+        ConfigError: The file cannot be read or holds no valid settings.
+    """
+    from helmetposer_data import atomic  # stdlib-only; imported here to keep config's imports
+
+    file = Path(path).expanduser()
+    try:
+        data = json.loads(file.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{file}: cannot read the settings file ({exc})") from None
+    wrapped = isinstance(data, dict) and isinstance(data.get("settings"), dict)
+    fields = data["settings"] if wrapped else data
+    if not isinstance(fields, dict) or "label_kind" not in fields:
+        read_settings_file(file)  # current, or an error that says what is wrong
+        return False
+    with warnings.catch_warnings():  # the rewrite is the answer to the warning
+        warnings.simplefilter("ignore", DeprecationWarning)
+        migrated = GroundTruthConfig.from_dict(_migrated_settings(fields, str(file), "", 1))
+    new_fields = migrated.to_dict()
+    atomic.write_json(file, {**data, "settings": new_fields} if wrapped else new_fields)
+    return True

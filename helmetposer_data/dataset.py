@@ -8,8 +8,9 @@ Three sample kinds (:class:`~helmetposer_data.config.SampleSettings`; every tens
   ``input_samples`` of the window by default) plus the previous window's bias label; the
   target is each step's bias.
 - ``"transformer"``: histories of 100 windows, no overlap.
-- ``"window"``: one window with all its samples and its ground-truth pre-integration terms,
-  in physical units, for metrics and for one's own models.
+- ``"preintegration"``: one pre-integration window with all its samples and its
+  ground-truth pre-integration terms, in physical units, for metrics and for one's own
+  models (formerly ``"window"``).
 
 Histories never contain an invalid window (Vicon gap, solver failure), and every step has a
 valid previous window: the window sequence is cut into runs of valid windows, and histories
@@ -20,8 +21,8 @@ a previous label. The last history of a run ends on the run's last window, so ev
 of a run but its first is in some sample when the run has more than ``history`` windows.
 
 The previous bias never contains the target or the future (issue 10 f). With
-``label="window"`` a step's ``prev_bias`` is the Eq. 10 label of the window before it. With
-``label="denoised"`` the target is the two-sided denoised track, whose value at window
+``label="per_window"`` a step's ``prev_bias`` is the Eq. 10 label of the window before it. With
+``label="denoised_track"`` the target is the two-sided denoised track, whose value at window
 ``k - 1`` is a fit over labels of window ``k`` and later; ``prev_bias`` is instead the
 **causal track** (:func:`helmetposer_data.causal.causal_track`): a robust exponentially
 weighted mean of the Eq. 10 labels of windows ``0..k-1`` only, time constant the denoised
@@ -36,7 +37,7 @@ IMU frame with ``R_HI^T`` (:meth:`HelmetPoserDataset.to_imu_frame`).
 
 Data loading: the arrays a sample needs are read from the prepared files once, at
 construction, and held in memory (about 0.15 MB per sequence for ``lstm``/``transformer``
-with the last 10 samples; 3 MB for ``window``). No h5py handle is kept, so the dataset
+with the last 10 samples; 3 MB for ``preintegration``). No h5py handle is kept, so the dataset
 pickles to DataLoader workers (fork or spawn) and indexing costs a slice. Preparation (and
 download) is :func:`helmetposer_data.prepare.ensure_prepared`'s: the dataset reads and
 (re)builds only the slot of its ground-truth ``settings``.
@@ -74,14 +75,14 @@ from helmetposer_data.cache import (
     read_moments,
 )
 from helmetposer_data.causal import causal_timescale, causal_track, previous_estimates
-from helmetposer_data.config import ConfigError, GroundTruthConfig, SampleSettings
+from helmetposer_data.config import ConfigError, GroundTruthConfig, SampleSettings, sample_kind
 from helmetposer_data.errors import HelmetPoserError
 from helmetposer_data.layout import DatasetRoot
 from helmetposer_data.prepare import PrepareError, ensure_prepared
 
 __all__ = ["DatasetError", "HelmetPoserDataset", "NormalizationStats"]
 
-#: Pre-integration terms at zero bias (Eq. 4-8) a window sample carries as ``preint_<name>``.
+#: Pre-integration terms at zero bias (Eq. 4-8) of a preintegration sample (``preint_<name>``).
 _PREINT_TERMS = (
     "alpha",
     "beta",
@@ -93,13 +94,23 @@ _PREINT_TERMS = (
     "J_gamma_bg",
 )
 _TARGETS = {"both": slice(0, 6), "acc": slice(0, 3), "gyro": slice(3, 6)}
+#: ``SampleSettings.label`` -> the prepared file's (acc, gyro) label arrays (file names unchanged).
 _LABELS = {
-    "window": ("windows/biases/bias_acc", "windows/biases/bias_gyro"),
-    "denoised": ("windows/bias_acc_denoised", "windows/bias_gyro_denoised"),
-    "corrected": ("windows/corrected/biases/bias_acc", "windows/corrected/biases/bias_gyro"),
+    "per_window": ("windows/biases/bias_acc", "windows/biases/bias_gyro"),
+    "denoised_track": ("windows/bias_acc_denoised", "windows/bias_gyro_denoised"),
+    "intrinsics_corrected": (
+        "windows/corrected/biases/bias_acc",
+        "windows/corrected/biases/bias_gyro",
+    ),
 }
-#: The per-window (Eq. 10) labels: the causal previous bias of label="denoised" is made of them.
-_WINDOW_LABELS = _LABELS["window"]
+#: ``SampleSettings.label`` -> the prepared file's label moments (file names unchanged).
+_LABEL_MOMENTS = {
+    "per_window": "bias_window",
+    "denoised_track": "bias_denoised",
+    "intrinsics_corrected": "bias_corrected",
+}
+#: The per-window (Eq. 10) labels: the causal previous bias of "denoised_track" is made of them.
+_PER_WINDOW_LABELS = _LABELS["per_window"]
 _MIN_STD = 1e-12
 
 _ArrayT = TypeVar("_ArrayT", np.ndarray, torch.Tensor)
@@ -229,8 +240,33 @@ class _SequenceArrays:
     valid: torch.Tensor  # (K,) bool
     prev_valid: torch.Tensor  # (K,) bool: valid and the previous window valid too
     R_HI: np.ndarray
-    window: dict[str, torch.Tensor] | None  # kind="window": full samples and GT terms
-    bounds: list[tuple[int, int]]  # kind="window": [start, stop + 1) sample range per window
+    window: dict[str, torch.Tensor] | None  # kind="preintegration": samples and GT terms
+    bounds: list[tuple[int, int]]  # kind="preintegration": [start, stop + 1) per window
+
+
+#: A history sample in ``__getitem__``'s table: the six history views of its sequence
+#: (imu, prev_bias, window_index, t, valid, target) and its first window.
+_HistoryRow = tuple[
+    torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int
+]
+
+
+def _history_views(
+    tensors: tuple[torch.Tensor, ...], steps: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per tensor ``(K, ...)`` its view ``(K - steps + 1, steps, ...)``: row k = ``[k:k + steps]``.
+
+    No copy (``unfold`` strides over the same memory); row ``k`` is contiguous and equal to
+    the slice ``[k:k + steps]``, and costs one integer index instead of a slice.
+    """
+    out = []
+    for x in tensors:
+        if x.shape[0] < steps:  # too short for any history: no sample indexes it
+            out.append(x[:0].unsqueeze(1))
+        else:
+            out.append(x.unfold(0, steps, 1).movedim(-1, 1))
+    imu, prev_bias, window_index, t, valid, target = out
+    return imu, prev_bias, window_index, t, valid, target
 
 
 def _valid_runs(valid: np.ndarray) -> list[tuple[int, int]]:
@@ -274,15 +310,16 @@ def _previous_bias(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The ``prev_bias`` of every window (IMU frame) and the windows that may be steps.
 
-    Per-window label kinds (``"window"``): the label of the latest valid window before each
-    window. ``"denoised"``: the causal track of the Eq. 10 labels after that window (windows
+    Labels per window (``"per_window"``, ``"intrinsics_corrected"``): the label of the latest
+    valid window before each window. ``"denoised_track"``: the causal track of the Eq. 10
+    labels after that window (windows
     ``0..k-1`` only; the two-sided denoised track would contain the target and the future).
     Zeros before the first valid window either way.
     """
-    source = _WINDOW_LABELS if label == "denoised" else _LABELS[label]
+    source = _PER_WINDOW_LABELS if label == "denoised_track" else _LABELS[label]
     labels = np.hstack([arrays[source[0]], arrays[source[1]]])
     prev, prev_valid = _previous_labels(labels, valid)
-    if label == "denoised":
+    if label == "denoised_track":
         track = causal_track(
             arrays["windows/t1"], labels, valid, timescale_s=causal_timescale(timescale_s)
         )
@@ -309,8 +346,8 @@ def _block(rotation: np.ndarray) -> np.ndarray:
 def _sample_settings(sample: SampleSettings | str) -> SampleSettings:
     if isinstance(sample, SampleSettings):
         return sample
-    try:
-        return SampleSettings(kind=str(sample).strip().lower())  # type: ignore[arg-type]
+    try:  # _sample_settings <- HelmetPoserDataset.__init__ <- the caller: stacklevel 3
+        return SampleSettings(kind=sample_kind(sample, stacklevel=3))
     except ConfigError as exc:
         raise DatasetError(f"unknown sample kind {sample!r}: {exc}") from None
 
@@ -334,17 +371,17 @@ def _groundtruth_argument(
 
 def _check_sample(sample: SampleSettings, settings: GroundTruthConfig) -> None:
     n = settings.window_intervals
-    if sample.label == "corrected" and settings.label_kind != "corrected":
+    if sample.label == "intrinsics_corrected" and not settings.corrected_labels:
         raise DatasetError(
-            "label='corrected' reads the intrinsics-corrected labels, which only files built "
-            "with GroundTruthConfig(intrinsics='estimate', label_kind='corrected') hold; pass "
-            "those settings (they have their own prepared slot)"
+            "label='intrinsics_corrected' reads the intrinsics-corrected labels, which only "
+            "files built with GroundTruthConfig(intrinsics='estimate', corrected_labels=True) "
+            "hold; pass those settings (they have their own prepared slot)"
         )
-    if sample.kind == "window":
+    if sample.kind == "preintegration":
         if sample.frame != "imu" or sample.input_window != "last":
             raise DatasetError(
-                "frame and input_window apply to kind='lstm'/'transformer'; window samples "
-                "carry every sample of the window in the IMU frame, like their "
+                "frame and input_window apply to kind='lstm'/'transformer'; preintegration "
+                "samples carry every sample of the window in the IMU frame, like their "
                 "pre-integration terms"
             )
         return
@@ -391,7 +428,7 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
         motions: Motions to keep (``w``/``r``/``c`` or names).
         sequences: Sequence ids to keep (``["A_w", "D_r"]``).
         sample: :class:`~helmetposer_data.config.SampleSettings`, or its kind (``"lstm"``,
-            ``"transformer"``, ``"window"``) with the paper's other settings.
+            ``"transformer"``, ``"preintegration"``) with the paper's other settings.
         groundtruth: Ground-truth settings (gravity, window length, ...) of the prepared
             files: the dataset reads and builds only their slot. Default
             ``GroundTruthConfig()``.
@@ -527,7 +564,7 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
 
     def _file_moments(self, path: Path, imu: str) -> tuple[Moments, Moments]:
         moments = read_moments(path, imu)
-        imu_m, bias_m = moments["imu"], moments[f"bias_{self.sample.label}"]
+        imu_m, bias_m = moments["imu"], moments[_LABEL_MOMENTS[self.sample.label]]
         if self.sample.frame == "helmet":
             rotation = _block(read_calibration(path, imu).R_HI)
             imu_m, bias_m = imu_m.rotated(rotation), bias_m.rotated(rotation)
@@ -608,9 +645,9 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
             "calibration/R_HI",
             *_LABELS[self.sample.label],
         )
-        if self.sample.label == "denoised":  # its prev_bias is made of the Eq. 10 labels
-            names += _WINDOW_LABELS
-        if self.sample.kind == "window":
+        if self.sample.label == "denoised_track":  # its prev_bias is made of the Eq. 10 labels
+            names += _PER_WINDOW_LABELS
+        if self.sample.kind == "preintegration":
             names += (
                 "t",
                 "windows/alpha_gt",
@@ -641,7 +678,7 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
         imu = _input_samples(samples, start, stop, self.sample, self.groundtruth.window_intervals)
         if self.sample.normalize and self.stats is not None:
             imu, prev = self.stats.normalize_imu(imu), self.stats.normalize_bias(prev)
-        window = self._window_arrays(arrays) if self.sample.kind == "window" else None
+        window = self._window_arrays(arrays) if self.sample.kind == "preintegration" else None
         bounds = list(zip(start.tolist(), (stop + 1).tolist(), strict=True)) if window else []
         return _SequenceArrays(
             id=seq_id,
@@ -676,30 +713,30 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
         rows: list[tuple[int, int]] = []
         history, stride = self.sample.resolved_history, self.sample.resolved_stride
         for seq_index, data in enumerate(self._data):
-            if self.sample.kind == "window":
+            if self.sample.kind == "preintegration":
                 rows += [(seq_index, int(k)) for k in np.flatnonzero(data.valid.numpy())]
                 continue
             for run in _valid_runs(data.prev_valid.numpy()):
                 rows += [(seq_index, k) for k in _history_starts(run, history, stride)]
         return rows
 
-    def _sample_table(
-        self,
-    ) -> list[tuple[tuple[torch.Tensor, ...], int, int] | Callable[[], _Sample]]:
-        """What ``__getitem__`` slices, resolved once, so that it stays a few lookups.
+    def _sample_table(self) -> list[_HistoryRow | Callable[[], _Sample]]:
+        """What ``__getitem__`` indexes, resolved once, so that it stays a few lookups.
 
-        Per history sample its sequence's tensors and window range; per window sample a
-        bound call.
+        Per history sample: its sequence's history views (:func:`_history_views`) and its
+        first window, so that a sample is one integer index per field, like in-memory
+        tensors. Per preintegration sample: a bound call.
         """
-        if self.sample.kind == "window":
+        if self.sample.kind == "preintegration":
             return [
                 functools.partial(self._window_sample, self._data[s], k) for s, k in self._index
             ]
-        arrays = [
-            (d.imu, d.prev_bias, d.window_index, d.t, d.valid, d.target) for d in self._data
-        ]
         steps = self._history
-        return [(arrays[s], k, k + steps) for s, k in self._index]
+        views = [
+            _history_views((d.imu, d.prev_bias, d.window_index, d.t, d.valid, d.target), steps)
+            for d in self._data
+        ]
+        return [(*views[s], k) for s, k in self._index]
 
     # ------------------------------------------------------------------ access
 
@@ -719,16 +756,16 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
             raise IndexError(f"sample {index} out of range for {len(self)} samples") from None
         if callable(sample):
             x, y = sample()
-        else:  # a history: the views inline (this is the data loader's hot path)
-            (imu, prev_bias, window_index, t, valid, target), k, end = sample
+        else:  # a history: one index per field (this is the data loader's hot path)
+            imu, prev_bias, window_index, t, valid, target, k = sample
             x = {
-                "imu": imu[k:end],
-                "prev_bias": prev_bias[k:end],
-                "window_index": window_index[k:end],
-                "t": t[k:end],
-                "valid": valid[k:end],
+                "imu": imu[k],
+                "prev_bias": prev_bias[k],
+                "window_index": window_index[k],
+                "t": t[k],
+                "valid": valid[k],
             }
-            y = target[k:end]
+            y = target[k]
         if self._plain:
             return x, y
         x_out: object = x
@@ -777,7 +814,7 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
         Returns:
             ``imu`` (K,w,6) float32 and ``prev_bias`` (K,6) float32 (normalised like the
             samples; ``prev_bias`` is the latest valid label before each window, or with
-            ``label="denoised"`` the causal track after it, zeros before the first),
+            ``label="denoised_track"`` the causal track after it, zeros before the first),
             ``bias`` (K,6) float32 physical label in the dataset's frame (NaN possible where
             invalid), ``valid`` (K,) bool, ``prev_valid`` (K,) bool (valid
             with a valid previous window: the windows samples use as steps), ``t`` (K,)
@@ -837,7 +874,7 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
         The first window of every run (it only supplies the second's ``prev_bias``) and the
         windows of runs too short for a history.
         """
-        if self.sample.kind == "window":
+        if self.sample.kind == "preintegration":
             return 0
         used = [np.zeros(d.valid.numel(), bool) for d in self._data]
         for seq_index, k in self._index:
@@ -875,7 +912,7 @@ class HelmetPoserDataset(Dataset[tuple[object, object]]):
     def _sample_line(self) -> str:
         s = self.sample
         base = f"Sample: {s.kind}, target {s.target}, label {s.label}"
-        if s.kind == "window":
+        if s.kind == "preintegration":
             return base
         w = self.groundtruth.window_intervals + 1 if s.input_window == "all" else s.input_samples
         return (

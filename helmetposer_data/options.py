@@ -2,9 +2,10 @@
 
 ``--settings FILE.json`` (a :meth:`GroundTruthConfig.to_dict` object or a prepared slot's
 ``settings.json``), then ``--gravity``, ``--window-intervals``, ``--intrinsics`` and
-``--label-kind`` on top. The settings select the prepared slot a command reads or builds
+``--corrected-labels`` on top. The settings select the prepared slot a command reads or builds
 (``ROOT/prepared/<fingerprint>/``). ``--gt-config`` is the older name of ``--settings``
-(the baselines' commands had it) and keeps working for one release.
+(the baselines' commands had it) and ``--label-kind paper|corrected`` the older form of
+``--corrected-labels``; both keep working for one release.
 
 Example:
     >>> import argparse
@@ -36,7 +37,7 @@ _FIELDS = {
     "gravity": "gravity",
     "window_intervals": "window_intervals",
     "intrinsics": "intrinsics",
-    "label_kind": "label_kind",
+    "corrected_labels": "corrected_labels",
 }
 
 
@@ -64,11 +65,14 @@ def add_groundtruth_options(parser: argparse.ArgumentParser) -> None:
         help="estimate the IMU intrinsics (default off)",
     )
     group.add_argument(
-        "--label-kind",
-        choices=LABEL_KINDS,
+        "--corrected-labels",
+        action="store_const",
+        const=True,
         default=None,
-        help="also store labels of intrinsics-corrected measurements (needs --intrinsics)",
+        help="also store the labels of intrinsics-corrected measurements (needs "
+        "--intrinsics estimate)",
     )
+    group.add_argument("--label-kind", choices=LABEL_KINDS, default=None, help=argparse.SUPPRESS)
 
 
 def groundtruth_from_options(
@@ -92,6 +96,16 @@ def groundtruth_from_options(
             stacklevel=2,
         )
         path = path or args.gt_config
+    if getattr(args, "label_kind", None) is not None:
+        warnings.warn(
+            f"--label-kind {args.label_kind} is now "
+            + ("--corrected-labels" if args.label_kind == "corrected" else "the default")
+            + "; --label-kind goes in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        if getattr(args, "corrected_labels", None) is None:
+            args.corrected_labels = args.label_kind == "corrected"
     settings = read_settings_file(path) if path is not None else base or GroundTruthConfig()
     changes = {
         field: getattr(args, dest)

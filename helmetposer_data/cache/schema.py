@@ -14,7 +14,7 @@ Layout in brief (every dataset, unit and attribute: docs/SCHEMA.md)::
                      complete (written last)
     /vicon           t, t_record, p, q_wxyz, valid
     /imu/<name>      t, acc, gyro, imu_valid; raw/; track/; windows/ (+ biases/, preint/,
-                     corrected/ with label_kind="corrected"); calibration/; moments/ (imu,
+                     corrected/ with corrected_labels=True); calibration/; moments/ (imu,
                      bias_window, bias_denoised[, bias_corrected, bias_corrected_denoised]);
                      extra/; attrs report_json, config_json, derived_json
 """

@@ -19,7 +19,7 @@
 With ``config.intrinsics == "estimate"``, after step 4 the gyro and accel 3x3 intrinsics are
 estimated against the Vicon truth (``intrinsics.estimate_recording``: the accelerometer fit
 solves a lever-arm correction and a residual tilt with E), an estimated calibration takes
-the corrected lever arm, and with ``config.label_kind == "corrected"`` the labels of the
+the corrected lever arm, and with ``config.corrected_labels`` the labels of the
 measurements corrected with the intrinsics are solved too (:class:`CorrectedLabels`; the
 paper's Eq. 10 labels are always computed). :func:`survey_recording` runs steps 1-4 and the
 intrinsics only: prepare's first pass (one calibration per helmet, intrinsics per device);

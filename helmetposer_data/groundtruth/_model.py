@@ -60,7 +60,7 @@ class GroundTruth(ImuLabels):
         gravity_w: (3,) gravity in the Vicon world frame used for the labels [m/s^2].
         intrinsics: The recording's own intrinsics (``config.intrinsics == "estimate"``),
             else None.
-        corrected: The corrected labels (``config.label_kind == "corrected"``), else None.
+        corrected: The corrected labels (``config.corrected_labels``), else None.
     """
 
     report: dict[str, object] = field(default_factory=dict)

@@ -178,7 +178,7 @@ def compute_ground_truth(
         ``clock_drift_ppm``, ``clock_prior_s``, ``vicon_screen`` (outlier samples and
         intervals), median/95th-percentile residuals, median ``cond``, max ``n_iter``, the
         mean and std of the per-window biases, the calibration summary, the config
-        fingerprint, ``label_kind``, and with intrinsics ``intrinsics`` (the estimates,
+        fingerprint, ``corrected_labels``, and with intrinsics ``intrinsics`` (the estimates,
         lever arm and tilt of the fit, ``lever_arm``: what became of its correction) and
         ``corrected`` (the E used and where it comes from).
 
@@ -250,7 +250,7 @@ def _ground_truth(
     valid = reasons == 0
     denoised = denoised_track(windows, sol.biases, valid, config)
     corrected = None
-    if config.label_kind == "corrected":
+    if config.corrected_labels:
         deltas = sol.deltas
         if refined is not calibration:
             # Same clock, same samples and windows; the refined R_HI and lever arm move the
@@ -276,7 +276,7 @@ def _ground_truth(
     report["vicon_smoothing_hz"] = [None if c is None else round(c, 2) for c in samples.smoothing]
     report["retiming"] = {"imu": front.imu_clock.summary(), "vicon": front.vicon_clock.summary()}
     report["clock_prior_s"] = front.clock_prior_s
-    report["label_kind"] = config.label_kind
+    report["corrected_labels"] = config.corrected_labels
     if intrinsics is not None:
         report["intrinsics"] = {
             **intrinsics.to_dict(),

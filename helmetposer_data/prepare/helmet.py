@@ -22,7 +22,7 @@ the intrinsics) per recording in its first pass (the survey of every recording o
   :data:`MIN_HELMET_RECORDINGS` good recordings of the IMU;
 - the recordings' intrinsics of one IMU (one physical device across the dataset: the Livox
   and the VectorNav) are pooled with ``intrinsics.combine_recordings``; with
-  ``label_kind="corrected"`` every recording's labels are solved with the device's values
+  ``corrected_labels=True`` every recording's labels are solved with the device's values
   (its symmetric part, the recording's own absorbed rotation).
 """
 

@@ -24,7 +24,7 @@ the *set* of recordings of the root, never on the order or subset of preparation
 2. plan (:mod:`~helmetposer_data.prepare.helmet`): from all surveys, the helmet's
    calibration and the devices' intrinsics; each sequence's inputs follow: its own
    calibration, or the helmet's where its own failed or is weak (the sequence is kept and
-   its summary says so), and with ``label_kind="corrected"`` the device's intrinsics;
+   its summary says so), and with ``corrected_labels=True`` the device's intrinsics;
 3. build (parallel) what step 1 did not: a file is stale when its key differs, which
    includes the digest of those inputs (``derived_digest``: the calibration and intrinsics
    used and which recordings' bags they come from; empty for a file of its own bag alone).
@@ -249,7 +249,7 @@ def _with_device(
     surveys: Mapping[str, BagSurvey],
 ) -> DerivedInputs:
     device = helmet.device
-    if settings.label_kind != "corrected" or device is None or len(device.recordings) < 2:
+    if not settings.corrected_labels or device is None or len(device.recordings) < 2:
         return inputs
     note = (
         f"corrected labels with the {helmet.imu} intrinsics of {len(device.recordings)} recordings"

@@ -251,7 +251,7 @@ def own_plan(
     """
     from helmetposer_data.prepare.helmet import weakness
 
-    if survey.error or settings.label_kind == "corrected":
+    if survey.error or settings.corrected_labels:
         return None
     out = {}
     for imu in imus:

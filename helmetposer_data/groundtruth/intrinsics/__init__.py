@@ -79,7 +79,7 @@ calls :func:`estimate_recording` (both sensors, the accelerometer with the lever
 tilt) after the calibration, moves an estimated calibration's lever arm by the correction
 and turns its ``R_HI`` by the gyroscope's absorbed rotation (so that the gyro's E is
 symmetric: one IMU frame for every recording), reports the estimates, and with
-``label_kind="corrected"`` solves labels on the measurements corrected with
+``corrected_labels=True`` solves labels on the measurements corrected with
 :meth:`RecordingIntrinsics.correction` (the device's values from ``prepare``'s
 :func:`combine_recordings` when given). ``prepare`` pools the recordings of each device.
 

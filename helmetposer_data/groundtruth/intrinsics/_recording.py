@@ -135,7 +135,7 @@ class RecordingIntrinsics:
                 raise IntrinsicsError(
                     f"{self.label or 'recording'}: no {sensor} intrinsics to correct with ({why}); "
                     "prepare it together with other recordings of the same device "
-                    "(prepare_root combines them) or use label_kind='paper'"
+                    "(prepare_root combines them) or use corrected_labels=False"
                 )
         return matrices, sources
 
