@@ -351,7 +351,7 @@ def _reference_predictions(
 
 def _imu_label(imu: PreparedImu, label: str) -> np.ndarray:
     """``(K, 6)`` the training label of the IMU (float64, IMU frame)."""
-    if label == "denoised":
+    if label == "denoised_track":
         return np.hstack([imu.bias_acc_denoised, imu.bias_gyro_denoised])
     return np.hstack([imu.bias_acc, imu.bias_gyro])
 

@@ -13,7 +13,8 @@ Measures, on synthetic sequences (``helmetposer_data.synthetic``):
    rounds (``--rounds``, default 9) and the ratio of each round's pair is reported as median
    and min-max: on a shared box a single pair can be off by 20 % either way. The single
    process figures are process CPU time (``time.process_time``: what another process's load
-   does not add), the DataLoader figures wall time (its workers are other processes);
+   does not add); the DataLoader's are given per wall second and per CPU second of the main
+   process and its workers (psutil), 8 epochs per round;
 4. resident memory (psutil RSS) added by opening the dataset (lstm and preintegration kinds).
 
 ``--profile N`` instead splits the prepare path of the first N sequences into its phases,
@@ -40,6 +41,7 @@ single-threaded BLAS per worker gives.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import os
 import shutil
@@ -135,30 +137,44 @@ def _loader(ds: Dataset, workers: int) -> DataLoader:
     return loader
 
 
-def _loader_rate(loader: DataLoader, epochs: int = 3) -> float:
-    """Samples/s (wall time) of ``epochs`` epochs of a warm loader."""
-    started = time.perf_counter()
+def _cpu_seconds() -> float:
+    """CPU time of this process and its children alive now (the loader's workers)."""
+    me = psutil.Process()
+    total = sum(me.cpu_times()[:2])
+    for child in me.children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            total += sum(child.cpu_times()[:2])
+    return total
+
+
+def _loader_rates(loader: DataLoader, epochs: int = 8) -> tuple[float, float]:
+    """Samples per wall second and per CPU second (main + workers) of a warm loader."""
+    wall, cpu = time.perf_counter(), _cpu_seconds()
     for _ in range(epochs):
         for _ in loader:
             pass
-    return epochs * len(loader.dataset) / (time.perf_counter() - started)  # type: ignore[arg-type]
+    n = epochs * len(loader.dataset)  # type: ignore[arg-type]
+    return n / (time.perf_counter() - wall), n / (_cpu_seconds() - cpu)
 
 
 def _side_by_side(
-    rate: Callable[[object], float], ds: object, baseline: object, rounds: int
-) -> tuple[float, float, list[float]]:
-    """Median rates of ``ds`` and ``baseline`` timed in alternating rounds, and each
-    round's ratio (which of the two goes first alternates too)."""
-    mine, theirs, ratios = [], [], []
+    rate: Callable[[object], tuple[float, ...]], ds: object, baseline: object, rounds: int
+) -> list[tuple[float, float, list[float]]]:
+    """Per figure ``rate`` returns: the median rates of ``ds`` and ``baseline`` timed in
+    alternating rounds, and each round's ratio (which goes first alternates too)."""
+    pairs = []
     for r in range(rounds):
         if r % 2:
             b, a = rate(baseline), rate(ds)
         else:
             a, b = rate(ds), rate(baseline)
-        mine.append(a)
-        theirs.append(b)
-        ratios.append(a / b)
-    return statistics.median(mine), statistics.median(theirs), ratios
+        pairs.append((a, b))
+    out = []
+    for i in range(len(pairs[0][0])):
+        mine, theirs = [a[i] for a, _ in pairs], [b[i] for _, b in pairs]
+        ratios = [x / y for x, y in zip(mine, theirs, strict=True)]
+        out.append((statistics.median(mine), statistics.median(theirs), ratios))
+    return out
 
 
 def _spread(ratios: list[float]) -> str:
@@ -317,17 +333,23 @@ def main() -> None:
 
     baseline = InMemoryTensors(ds)
     _check_same_samples(ds, baseline)
-    r_ds, r_base, ratios = _side_by_side(_indexing_rate, ds, baseline, args.rounds)  # type: ignore[arg-type]
+    ((r_ds, r_base, ratios),) = _side_by_side(
+        lambda d: (_indexing_rate(d),),  # type: ignore[arg-type]
+        ds,
+        baseline,
+        args.rounds,
+    )
     print(
         f"single process (CPU time): dataset {r_ds:,.0f} samples/s, in-memory tensors "
         f"{r_base:,.0f} samples/s, {_spread(ratios)}"
     )
     loaders = _loader(ds, 2), _loader(baseline, 2)
-    l_ds, l_base, ratios = _side_by_side(_loader_rate, *loaders, args.rounds)  # type: ignore[arg-type]
-    print(
-        f"DataLoader 2 workers, batch 64 (wall time): dataset {l_ds:,.0f} samples/s, in-memory "
-        f"tensors {l_base:,.0f} samples/s, {_spread(ratios)}"
-    )
+    figures = _side_by_side(_loader_rates, *loaders, args.rounds)  # type: ignore[arg-type]
+    for (l_ds, l_base, ratios), per in zip(figures, ("wall", "CPU"), strict=True):
+        print(
+            f"DataLoader 2 workers, batch 64 (per {per} second, main + workers): dataset "
+            f"{l_ds:,.0f} samples/s, in-memory tensors {l_base:,.0f} samples/s, {_spread(ratios)}"
+        )
     if tmp is not None:
         tmp.cleanup()
 

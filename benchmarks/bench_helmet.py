@@ -3,7 +3,7 @@
 Generates realistic-twin recordings (every effect on, ``synthetic.generate_dataset``) into a
 dataset root and prepares them twice with ``prepare_root`` (2 workers by default): with the
 default settings (paper labels, intrinsics off) and with ``intrinsics="estimate",
-label_kind="corrected"`` (both passes: per recording, then the device-wide values). Then:
+corrected_labels=True`` (both passes: per recording, then the device-wide values). Then:
 
 1. per recording and IMU, the own intrinsics against the twin (worst symmetric-part error of
    the excited elements, against the temperature-aware effective E of
@@ -51,7 +51,7 @@ from tests.support.helmet_truth import (
 )
 
 IMUS = ("livox", "vectornav")
-CORRECTED = GroundTruthConfig(intrinsics="estimate", label_kind="corrected")
+CORRECTED = GroundTruthConfig(intrinsics="estimate", corrected_labels=True)
 
 
 def _prepare(

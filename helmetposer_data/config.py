@@ -178,7 +178,7 @@ def _renamed_value(
     """``value``, or its new spelling (with a DeprecationWarning) when it is an old one."""
     if isinstance(value, str) and value in renames:
         new = renames[value]
-        _deprecated(f"{owner} {field}={value!r} is now {field}={new!r}", stacklevel + 1)
+        _deprecated(f"{owner}{field}={value!r} is now {field}={new!r}", stacklevel + 1)
         return new
     return value
 
@@ -195,7 +195,7 @@ def sample_kind(name: str, *, stacklevel: int = 2) -> SampleKind:
         ConfigError: Not a sample kind.
     """
     kind = _renamed_value(
-        "sample kind", "kind", str(name).strip().lower(), DEPRECATED_SAMPLE_KINDS, stacklevel + 1
+        "", "sample", str(name).strip().lower(), DEPRECATED_SAMPLE_KINDS, stacklevel + 1
     )
     if kind not in SAMPLE_KINDS:
         raise ConfigError(f"sample kind {name!r} is not one of {list(SAMPLE_KINDS)}")
@@ -455,7 +455,7 @@ class SampleSettings:
     def __post_init__(self) -> None:
         # __post_init__ <- __init__ <- the caller: stacklevel 3 points at the caller
         for name, renames in (("kind", DEPRECATED_SAMPLE_KINDS), ("label", DEPRECATED_LABELS)):
-            value = _renamed_value("SampleSettings", name, getattr(self, name), renames, 3)
+            value = _renamed_value("SampleSettings ", name, getattr(self, name), renames, 3)
             object.__setattr__(self, name, value)
         problems: list[str] = []
         _choice(self.kind, SAMPLE_KINDS, "kind", problems)
@@ -508,7 +508,7 @@ class SampleSettings:
         for name, renames in (("kind", DEPRECATED_SAMPLE_KINDS), ("label", DEPRECATED_LABELS)):
             if name in values:
                 values[name] = _renamed_value(
-                    "saved SampleSettings", name, values[name], renames, 2
+                    "saved SampleSettings ", name, values[name], renames, 2
                 )
         return _from_mapping(cls, values)
 

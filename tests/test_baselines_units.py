@@ -84,8 +84,8 @@ def test_run_config_round_trip_and_errors(tmp_path: Path) -> None:
     with pytest.raises(BaselineConfigError, match="feed"):
         PAPER.with_data(feed="peek")
     with pytest.raises(BaselineConfigError, match="two-sided"):
-        PAPER.with_data(sample=SampleSettings("lstm", label="denoised"))
-    assert PAPER.with_data(sample=SampleSettings("lstm", label="denoised"), feed="imu-only")
+        PAPER.with_data(sample=SampleSettings("lstm", label="denoised_track"))
+    assert PAPER.with_data(sample=SampleSettings("lstm", label="denoised_track"), feed="imu-only")
     assert training_feeds(["autoregressive", "imu-only"]) == ["teacher-forced", "imu-only"]
     plain = tmp_path / "gt.json"
     plain.write_text(json.dumps(gt.to_dict()))

@@ -127,7 +127,9 @@ def test_defaults_follow_the_paper(synthetic_root: Path) -> None:
 
 
 def test_window_sample_shapes_and_values(synthetic_root: Path) -> None:
-    ds = HelmetPoserDataset(synthetic_root, sequences="D_w", sample="window", imu="vectornav")
+    ds = HelmetPoserDataset(
+        synthetic_root, sequences="D_w", sample="preintegration", imu="vectornav"
+    )
     seq = _imu(synthetic_root, "D_w", "vectornav")
     assert len(ds) == int(seq.valid.sum())
     x, y = ds[5]
@@ -147,7 +149,7 @@ def test_window_sample_shapes_and_values(synthetic_root: Path) -> None:
 def test_window_sample_preintegration_terms(synthetic_root: Path) -> None:
     from helmetposer_data.groundtruth.preintegration import make_windows, preintegrate
 
-    ds = HelmetPoserDataset(synthetic_root, sequences="D_w", sample="window")
+    ds = HelmetPoserDataset(synthetic_root, sequences="D_w", sample="preintegration")
     x, _ = ds[3]
     t, acc, gyro = (x[k].numpy() for k in ("t", "acc", "gyro"))
     one = make_windows(t, window_intervals=len(t) - 1)
@@ -172,7 +174,7 @@ def test_window_sample_preintegration_terms(synthetic_root: Path) -> None:
 # --------------------------------------------------------------------------- values
 
 
-@pytest.mark.parametrize("label", ["window", "denoised"])
+@pytest.mark.parametrize("label", ["per_window", "denoised_track"])
 def test_history_values_are_the_file_arrays(synthetic_root: Path, label: str) -> None:
     sample = SampleSettings("lstm", history=8, label=label)  # type: ignore[arg-type]
     ds = HelmetPoserDataset(synthetic_root, "train", protocol=PROTOCOL, sample=sample)
@@ -182,7 +184,7 @@ def test_history_values_are_the_file_arrays(synthetic_root: Path, label: str) ->
         seq_id, k0 = ds.locate(i)
         imu = _imu(synthetic_root, seq_id)
         window_labels = np.hstack([imu.bias_acc, imu.bias_gyro])
-        if label == "window":
+        if label == "per_window":
             lab = prev_source = window_labels
         else:
             lab = np.hstack([imu.bias_acc_denoised, imu.bias_gyro_denoised])
@@ -470,11 +472,14 @@ def test_a_stale_prepared_file_is_rebuilt(synthetic_root: Path, tmp_path: Path) 
 
 def test_other_settings_build_their_own_slot(synthetic_root: Path, tmp_path: Path) -> None:
     root = copy_root(synthetic_root, tmp_path / "root")
-    default = HelmetPoserDataset(root, sequences="D_w", sample="window")
+    default = HelmetPoserDataset(root, sequences="D_w", sample="preintegration")
     n_default = len(default.sequence("D_w").imu("livox").windows.start)
     default_bytes = prepared(root, "D_w").read_bytes()
     halved = HelmetPoserDataset(
-        root, sequences="D_w", sample="window", groundtruth=GroundTruthConfig(window_intervals=50)
+        root,
+        sequences="D_w",
+        sample="preintegration",
+        groundtruth=GroundTruthConfig(window_intervals=50),
     )
     seq = halved.sequence("D_w")
     assert seq.imu("livox").config.window_intervals == 50
@@ -555,7 +560,7 @@ def test_download_true_fetches_missing_bags(
             "divisor of 100",
         ),
         (
-            {"sample": SampleSettings("window", frame="helmet")},
+            {"sample": SampleSettings("preintegration", frame="helmet")},
             DatasetError,
             "frame and input_window apply",
         ),
@@ -573,7 +578,7 @@ def test_clear_errors(synthetic_root: Path, kwargs: dict, error: type, match: st
     [
         ({"target": "mag"}, "target 'mag' is not one of"),
         ({"label": "smooth"}, "label 'smooth' is not one of"),
-        ({"kind": "window", "history": 4}, "history applies to kind='lstm'"),
+        ({"kind": "preintegration", "history": 4}, "history applies to kind='lstm'"),
         ({"history": 0}, "history must be a positive integer"),
     ],
 )

@@ -211,7 +211,7 @@ def _prev_bias(ds: HelmetPoserDataset, index: int) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("frame", ["imu", "helmet"])
-@pytest.mark.parametrize("label", ["window", "denoised"])
+@pytest.mark.parametrize("label", ["per_window", "denoised_track"])
 def test_prev_bias_holds_neither_the_target_nor_the_future(
     shared_root: Path, tmp_path: Path, label: str, frame: str
 ) -> None:
@@ -244,7 +244,7 @@ def test_prev_bias_holds_neither_the_target_nor_the_future(
 
 def test_denoised_prev_bias_is_not_the_two_sided_track(shared_root: Path) -> None:
     """What changed (issue 10 f): the old input was the denoised track of window k-1."""
-    sample = SampleSettings("lstm", history=8, label="denoised", normalize=False)
+    sample = SampleSettings("lstm", history=8, label="denoised_track", normalize=False)
     ds = HelmetPoserDataset(shared_root, sequences="A_w", sample=sample)
     tensors = ds.sequence_tensors("A_w")
     ok = tensors["prev_valid"].numpy()

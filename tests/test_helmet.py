@@ -3,7 +3,7 @@
 A realistic-twin dataset root (every effect on, seed 0): three 120 s recordings of two
 subjects (A_w, A_r, B_w) and one 6 s recording (B_r: head still most of the time, a weak
 calibration and too little motion for intrinsics), prepared with ``intrinsics="estimate",
-label_kind="corrected"``. The proof at full length (3 x 300 s) is
+corrected_labels=True``. The proof at full length (3 x 300 s) is
 ``benchmarks/bench_helmet.py``; the bounds here are the issue's, on the shorter twin.
 """
 
@@ -46,7 +46,7 @@ ACC_UNITS = {"livox": "g", "vectornav": "m/s^2"}
 LONG = ("A_w", "A_r", "B_w")
 SHORT = "B_r"
 DURATION_S = 120.0
-CORRECTED = GroundTruthConfig(intrinsics="estimate", label_kind="corrected")
+CORRECTED = GroundTruthConfig(intrinsics="estimate", corrected_labels=True)
 GYRO_TARGET = 1e-3  # issue 10: gyro intrinsics within 0.1 % per excited element
 ACC_TARGET = 3e-3  # accel within 0.3 % where excited
 
@@ -85,10 +85,10 @@ def _index(imu: PreparedImu) -> np.ndarray:
 # --------------------------------------------------------------------------- settings
 
 
-def test_settings_validate_the_label_kind() -> None:
-    assert GroundTruthConfig().intrinsics == "off" and GroundTruthConfig().label_kind == "paper"
+def test_settings_validate_the_corrected_labels() -> None:
+    assert GroundTruthConfig().intrinsics == "off" and GroundTruthConfig().corrected_labels is False
     with pytest.raises(ConfigError, match="needs intrinsics='estimate'"):
-        GroundTruthConfig(label_kind="corrected")
+        GroundTruthConfig(corrected_labels=True)
     with pytest.raises(ConfigError, match="intrinsics 'always'"):
         GroundTruthConfig(intrinsics="always")  # type: ignore[arg-type]
     fingerprints = {GroundTruthConfig().fingerprint(), CORRECTED.fingerprint()}
@@ -216,7 +216,7 @@ def test_corrected_labels_need_intrinsics_and_say_so(twin_root: Path) -> None:
         bag, {"livox": TOPICS["livox"]}, "/vicon/helmet", acc_units={"livox": "g"}
     )
     with pytest.raises(
-        GroundTruthError, match=r"/livox/imu.*no gyro intrinsics.*label_kind='paper'"
+        GroundTruthError, match=r"/livox/imu.*no gyro intrinsics.*corrected_labels=False"
     ):
         compute_ground_truth(recording.imus["livox"], recording.vicon, CORRECTED)
 
@@ -292,12 +292,12 @@ def test_a_failed_calibration_takes_the_helmet_calibration(
 def test_cli_prints_the_dataset_summary(
     twin_root: Path, corrected: list[PrepareResult], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    args = ["--root", str(twin_root), "--intrinsics", "estimate", "--label-kind", "corrected"]
+    args = ["--root", str(twin_root), "--intrinsics", "estimate", "--corrected-labels"]
     assert prepare.main([*args, "--quiet"]) == 0  # up to date: nothing rebuilt
     out = capsys.readouterr().out
     assert "A_w  livox:" in out and "tilt" in out and "ppm" in out and "jitter removed" in out
     assert "intrinsics scale gyro [" in out and "helmet calibration over 3 recordings" in out
-    assert prepare.main(["--root", str(twin_root), "--label-kind", "corrected", "-q"]) == 2
+    assert prepare.main(["--root", str(twin_root), "--corrected-labels", "-q"]) == 2
     assert "needs intrinsics='estimate'" in capsys.readouterr().err
 
 
@@ -320,7 +320,7 @@ def test_dataset_serves_corrected_labels(twin_root: Path, corrected: list[Prepar
     from helmetposer_data import HelmetPoserDataset, SampleSettings
     from helmetposer_data.dataset import DatasetError
 
-    sample = SampleSettings("lstm", history=8, label="corrected", normalize=False)
+    sample = SampleSettings("lstm", history=8, label="intrinsics_corrected", normalize=False)
     ds = HelmetPoserDataset(
         twin_root, sequences="A_w", imu="livox", sample=sample, settings=CORRECTED
     )
@@ -331,7 +331,7 @@ def test_dataset_serves_corrected_labels(twin_root: Path, corrected: list[Prepar
     ok = tensors["valid"].numpy()
     np.testing.assert_allclose(tensors["bias"].numpy()[ok], want[ok], rtol=1e-6, atol=1e-7)
     assert not np.allclose(want[ok][:, :3], imu.bias_acc[ok], atol=1e-3)  # not the paper labels
-    with pytest.raises(DatasetError, match="label_kind='corrected'"):
+    with pytest.raises(DatasetError, match="corrected_labels=True"):
         HelmetPoserDataset(twin_root, sequences="A_w", sample=sample)
 
 
@@ -341,7 +341,7 @@ EUROC = SHARED_DIR / "data" / "euroc_v1_02_medium"
 def test_euroc_corrected_labels_hold_the_unexcited_accelerometer() -> None:
     """Real EuRoC V1_02: no accel element is excited; corrected labels use E_acc = 0 for them.
 
-    Before issue 14 ``label_kind="corrected"`` raised there. The corrected accel labels then
+    Before issue 14 ``corrected_labels=True`` raised there. The corrected accel labels then
     equal Eq. 10 on the gyro-corrected measurements: within the reference's scatter of the
     paper labels (0.036-0.038 m/s^2 RMS against EuRoC's estimated biases).
     """
@@ -350,7 +350,7 @@ def test_euroc_corrected_labels_hold_the_unexcited_accelerometer() -> None:
     if not EUROC.is_dir():
         pytest.skip(f"real EuRoC data not found at {EUROC}")
     euroc = load_euroc(EUROC)
-    config = GroundTruthConfig(gravity=9.81, intrinsics="estimate", label_kind="corrected")
+    config = GroundTruthConfig(gravity=9.81, intrinsics="estimate", corrected_labels=True)
     gt = compute_ground_truth(euroc.imu, euroc.vicon, config)
     assert gt.intrinsics is not None and gt.intrinsics.accel is not None
     assert not gt.intrinsics.accel.excited.any()

@@ -58,7 +58,7 @@ def test_other_settings_never_touch_the_first_file(synthetic_root: Path, tmp_pat
     first = result.path.read_bytes()
     assert open_sequence(result.path).settings.window_intervals == 200
 
-    ds = HelmetPoserDataset(root, sequences="D_w", sample="window", download=True)
+    ds = HelmetPoserDataset(root, sequences="D_w", sample="preintegration", download=True)
 
     assert result.path.read_bytes() == first  # still there, byte-identical
     default_file = prepared(root, "D_w")
@@ -68,7 +68,9 @@ def test_other_settings_never_touch_the_first_file(synthetic_root: Path, tmp_pat
     assert (windows.stop - windows.start == 100).all()
     # and the other way round: the long-window dataset reads its own slot, untouched
     default_bytes = default_file.read_bytes()
-    long = HelmetPoserDataset(root, sequences="D_w", sample="window", groundtruth=LONG_WINDOWS)
+    long = HelmetPoserDataset(
+        root, sequences="D_w", sample="preintegration", groundtruth=LONG_WINDOWS
+    )
     assert long.sequence("D_w").imu("livox").config.window_intervals == 200
     assert result.path.read_bytes() == first and default_file.read_bytes() == default_bytes
     assert _leftovers(root) == []

@@ -84,7 +84,7 @@ def _copy(bags: DatasetRoot, dest: Path) -> DatasetRoot:
 
 @pytest.mark.parametrize(
     "config",
-    [SETTINGS, GroundTruthConfig(intrinsics="estimate", label_kind="corrected")],
+    [SETTINGS, GroundTruthConfig(intrinsics="estimate", corrected_labels=True)],
     ids=["paper", "corrected"],
 )
 def test_the_surveyed_recording_gives_the_survey_and_the_labels_bit_for_bit(
@@ -115,7 +115,7 @@ def test_the_surveyed_recording_gives_the_survey_and_the_labels_bit_for_bit(
             assert json.dumps(result.report, sort_keys=True, default=str) == json.dumps(
                 own.report, sort_keys=True, default=str
             )
-        assert (own.corrected is not None) == (config.label_kind == "corrected")
+        assert (own.corrected is not None) == config.corrected_labels
 
 
 @pytest.fixture

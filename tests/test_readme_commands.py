@@ -101,7 +101,7 @@ REGISTRY: dict[str, Entry] = {
     "python -m helmetposer_data.prepare --root DATA --remove 4f77db28d34e": Entry(
         "test_prepare_slots", "full", "4f77db28d34e = the fingerprint of the 200-interval slot"
     ),
-    "python -m helmetposer_data.prepare --root DATA --intrinsics estimate --label-kind corrected": (
+    "python -m helmetposer_data.prepare --root DATA --intrinsics estimate --corrected-labels": (
         Entry("test_prepare_intrinsics_corrected", "full", "a root of 2 sequences")
     ),
     "python -m helmetposer_data.prepare --bag mine.bag --out mine.h5 --imu-topic imu=/my/imu "
@@ -463,13 +463,12 @@ def test_prepare_intrinsics_corrected(
 ) -> None:
     root = _small_root(twin[0], work / "intrinsics")
     run_readme(
-        "python -m helmetposer_data.prepare --root DATA --intrinsics estimate --label-kind "
-        "corrected",
+        "python -m helmetposer_data.prepare --root DATA --intrinsics estimate --corrected-labels",
         {"DATA": root},
         cwd=work,
         extra=("--quiet",),
     )
-    settings = GroundTruthConfig(intrinsics="estimate", label_kind="corrected")
+    settings = GroundTruthConfig(intrinsics="estimate", corrected_labels=True)
     for seq in SMALL:
         with h5py.File(DatasetRoot(root).prepared(seq, settings)) as f:
             assert "corrected" in f["imu/livox/windows"], list(f["imu/livox/windows"])
@@ -651,7 +650,7 @@ def test_dataset_download_true_then_prepare(
     root = work / "dataset"
     protocol = "train=A_w;test=D_r"
     train = HelmetPoserDataset(
-        root, "train", protocol=protocol, sample=SampleSettings("window"), download=True
+        root, "train", protocol=protocol, sample=SampleSettings("preintegration"), download=True
     )
     assert (root / "raw" / "A_w.bag").read_bytes() == mirror.files["A_w.bag"]
     assert not (root / "raw" / "D_r.bag").exists()  # only what the split needs
