@@ -322,7 +322,7 @@ def test_dataset_serves_corrected_labels(twin_root: Path, corrected: list[Prepar
 
     sample = SampleSettings("lstm", history=8, label="intrinsics_corrected", normalize=False)
     ds = HelmetPoserDataset(
-        twin_root, sequences="A_w", imu="livox", sample=sample, settings=CORRECTED
+        twin_root, sequences="A_w", imu="livox", sample=sample, groundtruth=CORRECTED
     )
     imu = _imu(twin_root, "A_w", "livox")
     assert imu.corrected is not None
