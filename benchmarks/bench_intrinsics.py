@@ -194,11 +194,13 @@ def coverage(args: argparse.Namespace) -> None:
     within: dict[tuple[str, str, str], list[int]] = {}
     z2: dict[tuple[str, str], list[float]] = {}
     held: dict[tuple[str, str], int] = {}
+    offsets: dict[str, list[np.ndarray]] = {}
     with tempfile.TemporaryDirectory() as folder:
         for k in range(args.coverage):
             seq, seed = sequences[k % len(sequences)], 100 * k + k // len(sequences)
             for imu in TOPICS:
                 own, framed = twin_intrinsics(Path(folder), seq, seed, args.duration, imu, realism)
+                offsets.setdefault(imu, []).append(corrected_offset(Path(folder), seq, imu))
                 for sensor in ("gyro", "accel"):
                     est = own.estimate(sensor)  # type: ignore[arg-type]
                     key = (imu, sensor)
@@ -229,6 +231,40 @@ def coverage(args: argparse.Namespace) -> None:
                 f"| {imu} | {sensor} | {text[0]} | {text[1]} | {np.sqrt(z.mean()):.2f} | "
                 f"{held.get((imu, sensor), 0)} |"
             )
+
+
+    print(
+        "\nCorrected accel labels (recording's own E) minus the twin's additive bias "
+        "(window means), mean over the valid windows per recording and axis [m/s^2]\n"
+    )
+    print("| IMU | max over recordings (x / y / z) | mean over recordings (x / y / z) |")
+    print("| --- | --- | --- |")
+    for imu, rows in offsets.items():
+        off = np.asarray(rows)
+        worst = " / ".join(f"{v:.4f}" for v in np.abs(off).max(axis=0))
+        mean = " / ".join(f"{v:+.4f}" for v in off.mean(axis=0))
+        print(f"| {imu} | {worst} | {mean} |")
+
+
+def corrected_offset(folder: Path, sequence: str, imu: str) -> np.ndarray:
+    """(3,) mean over valid windows of the corrected accel label minus the additive bias."""
+    from helmetposer_data import synthetic
+    from helmetposer_data.bag import read_sequence
+    from helmetposer_data.config import GroundTruthConfig
+    from helmetposer_data.groundtruth import compute_ground_truth
+    from helmetposer_data.layout import DatasetRoot
+    from tests.support.helmet_truth import ACC_UNITS, TOPICS, window_means
+
+    root = DatasetRoot(folder)
+    truth = synthetic.load_truth(root.truth(sequence))
+    recording = read_sequence(
+        root.raw(sequence), {imu: TOPICS[imu]}, "/vicon/helmet", acc_units=ACC_UNITS.get(imu)
+    )
+    config = GroundTruthConfig(intrinsics="estimate", label_kind="corrected")
+    gt = compute_ground_truth(recording.imus[imu], recording.vicon, config)
+    assert gt.corrected is not None
+    bias = window_means(truth[f"{imu}/bias_acc"], gt.imu_index, gt.windows)
+    return np.asarray((gt.corrected.biases.bias_acc - bias)[gt.valid].mean(axis=0))
 
 
 def main() -> None:

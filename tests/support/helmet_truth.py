@@ -6,7 +6,8 @@ The twin's sensitivity is ``M(t) = M + diag(k_s) (T(t) - T0)`` (``synthetic.devi
 fixed device matrix plus a warm-up term. An estimate over a recording sees the
 excitation-weighted mean of the warm-up term, so the intrinsics it should find are
 :func:`effective_intrinsics` (``M - I`` plus ``diag(k_s)`` times the mean rise weighted by the
-square of the centred true rate / specific force per axis). Estimates are compared on
+square of the centred true rate / specific force per axis, plus, for the accelerometer, the
+linear part of its second-order nonlinearity, :func:`quadratic_slope`). Estimates are compared on
 their symmetric parts: the antisymmetric part of ``E`` is a rotation of the IMU axes that
 the calibration's ``R_HI`` takes (``intrinsics`` module docstring).
 """
@@ -51,7 +52,42 @@ def effective_intrinsics(truth: Truth, imu: str, idx: np.ndarray, sensor: Sensor
     x = truth[f"{imu}/{x_key}"][idx]
     weight = (x - x.mean(axis=0)) ** 2
     mean_rise = (weight * rise[:, None]).sum(axis=0) / weight.sum(axis=0)
-    return truth[f"{imu}/{M_key}"] - np.eye(3) + np.diag(truth[f"{imu}/{tc_key}"] * mean_rise)
+    E = truth[f"{imu}/{M_key}"] - np.eye(3) + np.diag(truth[f"{imu}/{tc_key}"] * mean_rise)
+    if sensor == "accel":
+        E = E + np.diag(quadratic_slope(truth, imu, idx))
+    return np.asarray(E)
+
+
+def quadratic_slope(
+    truth: Truth, imu: str, idx: np.ndarray, lowpass_hz: float = 3.0, segment_s: float = 2.0
+) -> np.ndarray:
+    """(3,) the scale error the accelerometer's ``K_2 f^2`` term looks like to a linear fit.
+
+    ``k_2 f^2`` has the local slope ``2 k_2 f``: on the axis that sees gravity
+    (``|f| ~ g``) a 1e-4 per m/s^2 coefficient is a 0.2 % scale error, which a linear
+    model must take as one. The slope a fit sees is the regression of ``k_2 f^2`` on ``f``
+    in the band it uses: both low-passed (Butterworth order 4, zero phase, ``lowpass_hz``)
+    and centred per ``segment_s`` segment (the per-segment bias), computed here on the
+    twin's true specific force, independently of the estimator's code.
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    k2 = np.asarray(truth[f"{imu}/acc_quadratic"], dtype=np.float64)
+    if not np.any(k2):
+        return np.zeros(3)
+    t = np.asarray(truth[f"{imu}/t_rel"])[idx]
+    f = np.asarray(truth[f"{imu}/f_I"])[idx]
+    rate = 1.0 / float(np.median(np.diff(t)))
+    sos = butter(4, lowpass_hz, fs=rate, output="sos")
+    x, y = sosfiltfilt(sos, f, axis=0), sosfiltfilt(sos, f**2, axis=0)
+    seg = np.floor((t - t[0]) / segment_s).astype(np.int64)
+    count = np.bincount(seg)
+
+    def centred(v: np.ndarray) -> np.ndarray:
+        return v - np.stack([np.bincount(seg, v[:, j]) / count for j in range(3)], 1)[seg]
+
+    xc, yc = centred(x), centred(y)
+    return np.asarray(k2 * (xc * yc).sum(axis=0) / (xc**2).sum(axis=0))
 
 
 def symmetric_error(est: IntrinsicsEstimate, E_true: np.ndarray) -> float:

@@ -106,7 +106,9 @@ from helmetposer_data.groundtruth.intrinsics._model import (
     DEFAULT_LOWPASS_HZ,
     DEFAULT_SEGMENT_S,
     HOLD_STANDARD_ERROR,
+    JACKKNIFE_BLOCK_S,
     LOSSES,
+    MIN_JACKKNIFE_BLOCKS,
     OUTLIER_WEIGHT,
     SENSORS,
     IntrinsicsError,
@@ -225,6 +227,7 @@ def estimate_intrinsics(
     hold_standard_error: float = HOLD_STANDARD_ERROR,
     truth_jacobian: np.ndarray | None = None,
     meas_lowpass_hz: float | None = None,
+    jackknife_block_s: float = JACKKNIFE_BLOCK_S,
     label: str = "",
 ) -> IntrinsicsEstimate:
     """Estimate one sensor's 3x3 intrinsics E from its measurements and the true values.
@@ -250,6 +253,9 @@ def estimate_intrinsics(
         meas_lowpass_hz: The smoothing the truth already had, applied to the measurement
             first (a Vicon fit's cut-off: its attenuation in the fit's band, 0.4 % at 3 Hz
             for a 6 Hz cut-off, would otherwise bias the scale factors); None: none.
+        jackknife_block_s: Length of the jackknife's blocks of consecutive segments [s]
+            (:data:`JACKKNIFE_BLOCK_S`; shortened so that there are at least
+            :data:`MIN_JACKKNIFE_BLOCKS`).
         label: Name of the data (e.g. ``"A_w/livox"``) for messages and reports.
 
     Returns:
@@ -279,7 +285,8 @@ def estimate_intrinsics(
         meas_lowpass_hz=meas_lowpass_hz,
         label=name,
     )
-    fit = robust_fit(system, loss, hold_standard_error)
+    blocks = _block_segments(t, system, jackknife_block_s)
+    fit = robust_fit(system, loss, hold_standard_error, blocks)
     E, cov = to_intrinsics(fit.D, fit.cov_d, fit.free)
     if not fit.free.any():
         raise NotExcitedError(
@@ -312,6 +319,17 @@ def estimate_intrinsics(
         truth_correction=fit.delta.copy(),
         truth_correction_std=np.sqrt(np.clip(np.diag(fit.cov_delta), 0, None)),
     )
+
+
+def _block_segments(t: np.ndarray, system: RegressionSystem, block_s: float) -> int:
+    """Segments per jackknife block: ``block_s`` over the median segment duration."""
+    if not block_s > 0:
+        raise IntrinsicsError(f"jackknife_block_s must be > 0 s, not {block_s}")
+    times = np.asarray(t, dtype=np.float64)[system.sample]
+    start, stop = system.segment_start[:-1], system.segment_start[1:] - 1
+    duration = float(np.median(times[stop] - times[start])) if start.size else block_s
+    per_block = round(block_s / max(duration, 1e-9))
+    return max(1, min(per_block, system.n_segments // MIN_JACKKNIFE_BLOCKS))
 
 
 def combine_device(

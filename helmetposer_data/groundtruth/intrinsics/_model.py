@@ -33,6 +33,16 @@ DEFAULT_LOWPASS_HZ = 3.0
 DEFAULT_INTEGRATION_ORDER = 1
 #: An element whose standard error exceeds this is not excited and held at 0.
 HOLD_STANDARD_ERROR = 0.005
+#: Length of a block of the delete-one-block jackknife [s] (consecutive bias segments). The
+#: residuals are correlated over a gait cycle and a head turn (motion-correlated truth
+#: errors) and neighbouring segments share an integration boundary (anti-correlated), so a
+#: block must span several seconds of motion. Chosen on 40 + 30 train-like twin recordings of
+#: 120 s (subjects E, F, seeds not those of the reported benchmark): per-segment blocks (2 /
+#: 4 s) covered 0.86 of the accelerometer scales within 2 SE, 8 s 0.88-0.89, 16 s 0.88-0.91,
+#: 20 s 0.90-0.92, 30 s 0.93-0.95 with SEs noisier (RMS z 1.1-1.6, four blocks).
+JACKKNIFE_BLOCK_S = 20.0
+#: Fewer blocks than this are not used: shorter recordings get shorter blocks.
+MIN_JACKKNIFE_BLOCKS = 6
 #: Tuning constants of the robust losses, in units of the robust residual scale.
 TUKEY_C = 4.685
 HUBER_C = 1.345

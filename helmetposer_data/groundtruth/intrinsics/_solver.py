@@ -55,7 +55,7 @@ class _Problem:
     contiguous axis are several times faster.
     """
 
-    def __init__(self, system: RegressionSystem) -> None:
+    def __init__(self, system: RegressionSystem, block_segments: int = 1) -> None:
         self.basis = system.basis
         columns = [system.regressor, system.truth_regressor, system.response]
         jac = system.truth_jacobian
@@ -70,6 +70,8 @@ class _Problem:
         self.basis_T = np.ascontiguousarray(self.basis.T)
         self.starts = system.segment_start[:-1]
         self.counts = np.diff(system.segment_start)
+        #: (K,) resampling block of each segment (:func:`jackknife_blocks`).
+        self.block = jackknife_blocks(self.starts.size, block_segments)
         PT = self.basis.T
         n = PT.shape[1]
         products = [(PT[:, None, :] * PT[None, :, :]).reshape(-1, n)]
@@ -117,6 +119,40 @@ class _Problem:
         flat = np.ascontiguousarray(values.reshape(values.shape[0], -1).T)
         sums = np.add.reduceat(flat, self.starts, axis=1).T
         return np.asarray(sums.reshape(-1, *values.shape[1:]))
+
+
+#: Two-sided coverage the reported standard errors are scaled for (that of +-2 SE).
+_COVERAGE_Z = 2.0
+#: Apply the Student-t small-sample factor (module global so that it can be compared off).
+T_CORRECTION = True
+
+
+def small_sample_factor(n_blocks: int) -> float:
+    """Variance factor ``(t_{G-1} / z)^2`` at the +-2 SE level for ``G`` jackknife blocks.
+
+    A jackknife variance over ``G`` blocks has ``G - 1`` degrees of freedom, so
+    ``(estimate - truth) / SE`` is Student-t, not normal: with 7 blocks +-2 SE covers 89 %
+    instead of 95.4 %. Scaling the variance by this factor makes +-2 SE cover 95.4 % again.
+    """
+    if not T_CORRECTION or n_blocks < 3:
+        return 1.0
+    from scipy.stats import norm, t
+
+    level = float(norm.cdf(_COVERAGE_Z))
+    return float((t.ppf(level, n_blocks - 1) / _COVERAGE_Z) ** 2)
+
+
+def jackknife_blocks(n_segments: int, block_segments: int) -> np.ndarray:
+    """(K,) block of each segment: runs of ``block_segments`` consecutive segments.
+
+    A last run shorter than half a block joins the one before it, so that no block is
+    much smaller than the others (its leave-out would then say little).
+    """
+    size = max(1, int(block_segments))
+    block = np.arange(n_segments) // size
+    if n_segments and block[-1] > 0 and np.count_nonzero(block == block[-1]) * 2 < size:
+        block[block == block[-1]] -= 1
+    return np.asarray(block)
 
 
 def _solve_segments(gram: np.ndarray, cross: np.ndarray) -> np.ndarray:
@@ -267,16 +303,20 @@ def _jackknife(
     Zp = problem.Z.copy()
     for k in range(problem.basis.shape[1]):
         Zp -= problem.basis[:, k, None] * np.repeat(mom.coef[:, k, :], problem.counts, axis=0)
-    deltas = np.zeros_like(scores)
+    n_blocks = int(problem.block[-1]) + 1 if problem.block.size else 0
+    block_scores = np.zeros((n_blocks, scores.shape[1]))
+    np.add.at(block_scores, problem.block, scores)
+    deltas = np.zeros_like(block_scores)
+    first = np.searchsorted(problem.block, np.arange(n_blocks + 1))
     starts = np.r_[problem.starts, Zp.shape[0]]
-    for k in range(scores.shape[0]):
-        rows = slice(int(starts[k]), int(starts[k + 1]))
+    for b in range(n_blocks):
+        rows = slice(int(starts[first[b]]), int(starts[first[b + 1]]))
         part = Zp[rows]
-        A_k, _, _ = _joint_normal(problem, part.T @ (w[rows, None] * part), xs, free)
-        deltas[k] = -np.linalg.lstsq(A - A_k, scores[k], rcond=1e-12)[0]
+        A_b, _, _ = _joint_normal(problem, part.T @ (w[rows, None] * part), xs, free)
+        deltas[b] = -np.linalg.lstsq(A - A_b, block_scores[b], rcond=1e-12)[0]
     centred = deltas - deltas.mean(axis=0)
-    n = scores.shape[0]
-    return np.asarray(centred.T @ centred * ((n - 1) / max(n, 1)))
+    cov = centred.T @ centred * ((n_blocks - 1) / max(n_blocks, 1))
+    return np.asarray(cov * small_sample_factor(n_blocks))
 
 
 def _standard_errors(
@@ -342,12 +382,15 @@ def _irls(
     return D, delta, w
 
 
-def robust_fit(system: RegressionSystem, loss: Loss, limit: float) -> _Fit:
+def robust_fit(
+    system: RegressionSystem, loss: Loss, limit: float, block_segments: int = 1
+) -> _Fit:
     """Robust fit of D (and the shared parameters) with excitation holds.
 
-    The fit is repeated after each change of the holds.
+    The fit is repeated after each change of the holds; ``block_segments`` consecutive
+    segments form one block of the jackknife (:func:`jackknife_blocks`).
     """
-    problem = _Problem(system)
+    problem = _Problem(system, block_segments)
     D = np.zeros((3, 3))
     ones = np.ones(problem.Z.shape[0])
     start = problem.moments(ones)
