@@ -232,7 +232,6 @@ def coverage(args: argparse.Namespace) -> None:
                 f"{held.get((imu, sensor), 0)} |"
             )
 
-
     print(
         "\nCorrected accel labels (recording's own E) minus the twin's additive bias "
         "(window means), mean over the valid windows per recording and axis [m/s^2]\n"

@@ -382,9 +382,7 @@ def _irls(
     return D, delta, w
 
 
-def robust_fit(
-    system: RegressionSystem, loss: Loss, limit: float, block_segments: int = 1
-) -> _Fit:
+def robust_fit(system: RegressionSystem, loss: Loss, limit: float, block_segments: int = 1) -> _Fit:
     """Robust fit of D (and the shared parameters) with excitation holds.
 
     The fit is repeated after each change of the holds; ``block_segments`` consecutive

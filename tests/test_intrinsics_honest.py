@@ -1,0 +1,96 @@
+"""Honest standard errors and the separability decision of groundtruth.intrinsics (issue 14).
+
+The standard errors are a delete-one-block jackknife (blocks of
+``intrinsics.JACKKNIFE_BLOCK_S`` of consecutive bias segments) scaled by the Student-t
+factor of its block count, so +-2 SE should cover the truth with probability 0.954 when the
+residuals are correlated within a block and the fit's nuisance (bias segments, shared
+parameters) is solved jointly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import binom
+from scipy.stats import t as student_t
+
+from helmetposer_data.groundtruth import intrinsics as intr
+from helmetposer_data.groundtruth.intrinsics._solver import jackknife_blocks, small_sample_factor
+from tests.test_intrinsics import E_ACC, recording
+
+RATE_HZ = 200.0
+
+
+def test_blocks_are_runs_of_consecutive_segments_without_a_stub() -> None:
+    assert jackknife_blocks(12, 4).tolist() == [0] * 4 + [1] * 4 + [2] * 4
+    # a last run shorter than half a block joins the one before it
+    assert jackknife_blocks(9, 4).tolist() == [0] * 4 + [1] * 5
+    assert jackknife_blocks(3, 1).tolist() == [0, 1, 2]
+
+
+def test_small_sample_factor_restores_the_two_se_coverage() -> None:
+    """(t_{G-1}/2)^2: with G blocks, |t| <= 2 sqrt(factor) has probability 0.954."""
+    for blocks in (6, 10, 30):
+        half_width = 2.0 * math.sqrt(small_sample_factor(blocks))
+        coverage = 2.0 * student_t.cdf(half_width, blocks - 1) - 1.0
+        assert coverage == pytest.approx(0.9545, abs=1e-3)
+    assert small_sample_factor(1000) == pytest.approx(1.0, abs=5e-3)
+
+
+def _correlated_noise(rng: np.random.Generator, n: int, tau_s: float, std: float) -> np.ndarray:
+    """(n,3) AR(1) noise with correlation time ``tau_s`` (a motion-correlated truth error)."""
+    a = math.exp(-1.0 / (RATE_HZ * tau_s))
+    e = rng.normal(size=(n, 3)) * std * math.sqrt(1 - a * a)
+    out = np.empty_like(e)
+    out[0] = e[0] / math.sqrt(1 - a * a)
+    for k in range(1, n):
+        out[k] = a * out[k - 1] + e[k]
+    return out
+
+
+def test_block_jackknife_covers_the_truth_under_correlated_truth_errors() -> None:
+    """Known E, a truth error correlated over 1 s: +-2 SE covers it as the t model says.
+
+    12 recordings of 60 s (the analytic walking motion of tests/test_intrinsics.py, exact
+    truth plus AR(1) errors of 0.02 m/s^2 with a 1 s correlation time, i.e. many 2 s
+    segments long), 9 accelerometer elements each. Bound: the SEs are built for 0.954; the
+    elements of one recording are correlated, so take an effective n of 12 x 3 = 36: the
+    share inside is below 0.80 with probability binom.cdf(28, 36, 0.954) < 1 %.
+    """
+    rng = np.random.default_rng(5)
+    inside = total = 0
+    z_per_segment = []
+    for seed in range(12):
+        rec = recording(seed=seed, duration_s=60.0)
+        truth = rec.f_true + _correlated_noise(rng, rec.t.size, 1.0, 0.02)
+        est = intr.estimate_intrinsics(rec.t, rec.acc, truth, sensor="accel")
+        z = np.abs(est.E - E_ACC)[est.excited] / est.standard_error[est.excited]
+        inside, total = inside + int((z <= 2).sum()), total + z.size
+        one = intr.estimate_intrinsics(
+            rec.t, rec.acc, truth, sensor="accel", jackknife_block_s=intr.DEFAULT_SEGMENT_S["accel"]
+        )
+        z_per_segment.extend((np.abs(one.E - E_ACC) / one.standard_error)[one.excited])
+    assert binom.cdf(28, 36, 0.954) < 0.01
+    assert total >= 90  # most elements separable on this motion
+    assert inside / total >= 0.80, (inside, total)
+    # the per-segment jackknife (segments as independent) is the overconfident one
+    share_per_segment = float((np.asarray(z_per_segment) <= 2).mean())
+    assert share_per_segment < inside / total, (share_per_segment, inside / total)
+
+
+def test_a_recording_that_cannot_separate_an_element_holds_and_reports_it() -> None:
+    """Upright head (gravity on z only): the z column is held, reported, not corrected."""
+    rec = recording(seed=3, upright=True)
+    acc = intr.estimate_intrinsics(rec.t, rec.acc, rec.f_vicon, sensor="accel", label="up/accel")
+    gyro = intr.estimate_intrinsics(rec.t, rec.gyro, rec.omega_vicon, sensor="gyro")
+    assert not acc.excited[:, 2].any() and (acc.E[:, 2] == 0).all()
+    own = intr.RecordingIntrinsics(gyro=gyro, accel=acc, label="up")
+    matrices, sources = own.correction()
+    assert (matrices["accel"][:, 2] == 0).all()
+    assert sources["accel"].startswith("recording; held at 0:")
+    assert set(acc.held) == {name for name in acc.held if name.endswith("z")}
+    assert len(acc.held) == 3
+    report = acc.to_dict()
+    assert sum(1 for row in report["excited"] for v in row if not v) == 3  # type: ignore[union-attr]
