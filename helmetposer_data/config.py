@@ -70,7 +70,7 @@ __all__ = [
 
 #: Version of the ground-truth numerics; part of the fingerprint, so prepared files are
 #: rebuilt when the numerics change.
-PIPELINE_VERSION = 3
+PIPELINE_VERSION = 4
 
 Scheme = Literal["midpoint", "euler"]
 #: Pre-integration schemes (``preintegration.preintegrate``).

@@ -33,12 +33,13 @@ truth (``benchmarks/bench_intrinsics.py --accuracy``):
    axis. Iteratively re-weighted least squares with Tukey's biweight (or Huber) on the
    per-sample residual distance, started from ``E = 0``, removes Vicon outliers (marker
    jumps, orientation glitches).
-4. Standard errors are the delete-one-segment jackknife (exact for the linear fit with the
-   final weights: each segment with its own leverage), since integrated and low-passed
-   residuals are correlated in time and a few segments may carry the excitation; they are
-   marginal over the bias and the shared parameters (eliminated exactly). On 20 twin
-   recordings of 120 s, 0.88-0.93 of the excited elements lie within 2 SE of the truth
-   (accelerometer scales on the default motion 0.80-0.87; ``bench_intrinsics.py --coverage``).
+4. Standard errors are the delete-one-block jackknife (blocks of :data:`JACKKNIFE_BLOCK_S`
+   of consecutive segments, exact for the linear fit with the final weights, each block with
+   its own leverage) times the Student-t factor of the block count, since integrated and
+   low-passed residuals are correlated over a gait cycle or a head turn and a few segments
+   may carry the excitation; they are marginal over the bias and the shared parameters
+   (solved jointly). On 20 twin recordings of 120 s, 0.88-0.95 of the excited elements lie
+   within 2 SE of the truth (``bench_intrinsics.py --coverage``, docs/GROUNDTRUTH.md).
 
 Accuracy on the twin (300 s recordings, walk / run / stairs, 4 seeds each): worst element
 0.04-0.08 % (gyroscope) and 0.07-0.15 % (accelerometer); the standard errors are honest

@@ -287,7 +287,11 @@ def _jackknife(
     scores: np.ndarray,
     w: np.ndarray,
 ) -> np.ndarray:
-    """Delete-one-segment jackknife covariance of (free D elements, shared parameters).
+    """Delete-one-block jackknife covariance of (free D elements, shared parameters).
+
+    Blocks are runs of consecutive segments (``problem.block``); the variance is scaled by
+    :func:`small_sample_factor`. Per-segment deletion (blocks of one segment) took the
+    segments as independent and covered the twin's truth too rarely (module docstring).
 
     With the robust weights fixed the fit is linear and the nuisance is per segment, so the
     normal matrix is a sum of per-segment parts ``A = sum A_k`` and leaving segment ``k``
