@@ -33,12 +33,13 @@ truth (``benchmarks/bench_intrinsics.py --accuracy``):
    axis. Iteratively re-weighted least squares with Tukey's biweight (or Huber) on the
    per-sample residual distance, started from ``E = 0``, removes Vicon outliers (marker
    jumps, orientation glitches).
-4. Standard errors are the delete-one-segment jackknife (exact for the linear fit with the
-   final weights: each segment with its own leverage), since integrated and low-passed
-   residuals are correlated in time and a few segments may carry the excitation; they are
-   marginal over the bias and the shared parameters (eliminated exactly). On 20 twin
-   recordings of 120 s, 0.88-0.93 of the excited elements lie within 2 SE of the truth
-   (accelerometer scales on the default motion 0.80-0.87; ``bench_intrinsics.py --coverage``).
+4. Standard errors are the delete-one-block jackknife (blocks of :data:`JACKKNIFE_BLOCK_S`
+   of consecutive segments, exact for the linear fit with the final weights, each block with
+   its own leverage) times the Student-t factor of the block count, since integrated and
+   low-passed residuals are correlated over a gait cycle or a head turn and a few segments
+   may carry the excitation; they are marginal over the bias and the shared parameters
+   (solved jointly). On 20 twin recordings of 120 s, 0.88-0.95 of the excited elements lie
+   within 2 SE of the truth (``bench_intrinsics.py --coverage``, docs/GROUNDTRUTH.md).
 
 Accuracy on the twin (300 s recordings, walk / run / stairs, 4 seeds each): worst element
 0.04-0.08 % (gyroscope) and 0.07-0.15 % (accelerometer); the standard errors are honest
@@ -106,7 +107,9 @@ from helmetposer_data.groundtruth.intrinsics._model import (
     DEFAULT_LOWPASS_HZ,
     DEFAULT_SEGMENT_S,
     HOLD_STANDARD_ERROR,
+    JACKKNIFE_BLOCK_S,
     LOSSES,
+    MIN_JACKKNIFE_BLOCKS,
     OUTLIER_WEIGHT,
     SENSORS,
     IntrinsicsError,
@@ -225,6 +228,7 @@ def estimate_intrinsics(
     hold_standard_error: float = HOLD_STANDARD_ERROR,
     truth_jacobian: np.ndarray | None = None,
     meas_lowpass_hz: float | None = None,
+    jackknife_block_s: float = JACKKNIFE_BLOCK_S,
     label: str = "",
 ) -> IntrinsicsEstimate:
     """Estimate one sensor's 3x3 intrinsics E from its measurements and the true values.
@@ -250,6 +254,9 @@ def estimate_intrinsics(
         meas_lowpass_hz: The smoothing the truth already had, applied to the measurement
             first (a Vicon fit's cut-off: its attenuation in the fit's band, 0.4 % at 3 Hz
             for a 6 Hz cut-off, would otherwise bias the scale factors); None: none.
+        jackknife_block_s: Length of the jackknife's blocks of consecutive segments [s]
+            (:data:`JACKKNIFE_BLOCK_S`; shortened so that there are at least
+            :data:`MIN_JACKKNIFE_BLOCKS`).
         label: Name of the data (e.g. ``"A_w/livox"``) for messages and reports.
 
     Returns:
@@ -279,7 +286,8 @@ def estimate_intrinsics(
         meas_lowpass_hz=meas_lowpass_hz,
         label=name,
     )
-    fit = robust_fit(system, loss, hold_standard_error)
+    blocks = _block_segments(t, system, jackknife_block_s)
+    fit = robust_fit(system, loss, hold_standard_error, blocks)
     E, cov = to_intrinsics(fit.D, fit.cov_d, fit.free)
     if not fit.free.any():
         raise NotExcitedError(
@@ -312,6 +320,17 @@ def estimate_intrinsics(
         truth_correction=fit.delta.copy(),
         truth_correction_std=np.sqrt(np.clip(np.diag(fit.cov_delta), 0, None)),
     )
+
+
+def _block_segments(t: np.ndarray, system: RegressionSystem, block_s: float) -> int:
+    """Segments per jackknife block: ``block_s`` over the median segment duration."""
+    if not block_s > 0:
+        raise IntrinsicsError(f"jackknife_block_s must be > 0 s, not {block_s}")
+    times = np.asarray(t, dtype=np.float64)[system.sample]
+    start, stop = system.segment_start[:-1], system.segment_start[1:] - 1
+    duration = float(np.median(times[stop] - times[start])) if start.size else block_s
+    per_block = round(block_s / max(duration, 1e-9))
+    return max(1, min(per_block, system.n_segments // MIN_JACKKNIFE_BLOCKS))
 
 
 def combine_device(
