@@ -259,7 +259,7 @@ def corrected_offset(folder: Path, sequence: str, imu: str) -> np.ndarray:
     recording = read_sequence(
         root.raw(sequence), {imu: TOPICS[imu]}, "/vicon/helmet", acc_units=ACC_UNITS.get(imu)
     )
-    config = GroundTruthConfig(intrinsics="estimate", label_kind="corrected")
+    config = GroundTruthConfig(intrinsics="estimate", corrected_labels=True)
     gt = compute_ground_truth(recording.imus[imu], recording.vicon, config)
     assert gt.corrected is not None
     bias = window_means(truth[f"{imu}/bias_acc"], gt.imu_index, gt.windows)
