@@ -24,6 +24,7 @@ __all__ = [
     "euler_zyx_to_matrix",
     "euler_zyx_to_quat",
     "exp",
+    "exp_and_right_jacobian",
     "log",
     "matrix_to_quat",
     "quat_conjugate",
@@ -113,6 +114,28 @@ def right_jacobian(phi: np.ndarray) -> np.ndarray:
     _, b, c = _exp_coefficients(phi)
     k = skew(phi)
     return np.asarray(np.eye(3) - b[..., None, None] * k + c[..., None, None] * (k @ k))
+
+
+def exp_and_right_jacobian(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(exp(phi), right_jacobian(phi))`` with the coefficients and ``[phi]x^2`` computed once.
+
+    The same operations as the two functions, so the same numbers, bit for bit.
+
+    Args:
+        phi: (..., 3) rotation vectors [rad].
+
+    Returns:
+        (..., 3, 3) rotation matrices and (..., 3, 3) right Jacobians.
+    """
+    phi = np.asarray(phi, dtype=np.float64)
+    a, b, c = _exp_coefficients(phi)
+    k = skew(phi)
+    kk = k @ k
+    b = b[..., None, None]
+    eye = np.eye(3)
+    R = np.asarray(eye + a[..., None, None] * k + b * kk)
+    Jr = np.asarray(eye - b * k + c[..., None, None] * kk)
+    return R, Jr
 
 
 def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:

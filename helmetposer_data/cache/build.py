@@ -250,7 +250,7 @@ def _compute(
     source: _Source, read: ReadBag | None = None
 ) -> tuple[RecordedSequence, dict[str, GroundTruth]]:
     from helmetposer_data.bag import read_sequence
-    from helmetposer_data.groundtruth import compute_ground_truth
+    from helmetposer_data.groundtruth import compute_ground_truth, vicon_front
 
     if read is not None:
         recorded = read.recorded
@@ -262,6 +262,7 @@ def _compute(
             acc_units=source.acc_units,  # type: ignore[arg-type]  # checked by resolve_acc_units
         )
     truths = {}
+    shared = None  # the Vicon's work, once per recording (computed when an IMU needs it)
     for name in source.imu_topics:
         derived = source.derived.get(name, DerivedInputs())
         given = (source.calibration or {}).get(name) or derived.calibration
@@ -271,6 +272,7 @@ def _compute(
                 given, intrinsics=derived.intrinsics, device=derived.device
             )
             continue
+        shared = shared or vicon_front(recorded.vicon, source.settings)
         truths[name] = compute_ground_truth(
             recorded.imus[name],
             recorded.vicon,
@@ -278,6 +280,7 @@ def _compute(
             calibration=given,
             intrinsics=derived.intrinsics,
             device=derived.device,
+            vicon_front=shared,
         )
     return recorded, truths
 

@@ -49,6 +49,7 @@ _LAZY = {
     "compute_ground_truth": "helmetposer_data.groundtruth.pipeline",
     "survey_recording": "helmetposer_data.groundtruth.pipeline",
     "SurveyedRecording": "helmetposer_data.groundtruth.pipeline",
+    "vicon_front": "helmetposer_data.groundtruth.pipeline",
     "GroundTruth": "helmetposer_data.groundtruth._model",
     "GroundTruthError": "helmetposer_data.groundtruth._model",
     "HelmetCalibration": "helmetposer_data.groundtruth._model",
@@ -83,6 +84,7 @@ if TYPE_CHECKING:  # pragma: no cover
         SurveyedRecording,
         compute_ground_truth,
         survey_recording,
+        vicon_front,
     )
     from helmetposer_data.groundtruth.screening import REASONS  # noqa: F401
 

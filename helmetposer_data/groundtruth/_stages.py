@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from helmetposer_data import so3
-from helmetposer_data.config import CALIBRATION_SMOOTHING_HZ, GroundTruthConfig
+from helmetposer_data.config import CALIBRATION_SMOOTHING_HZ, GroundTruthConfig, Smoothing
 from helmetposer_data.groundtruth import intrinsics as intr
 from helmetposer_data.groundtruth._model import (
     IMU_GAP_FACTOR,
@@ -302,6 +302,7 @@ class Front:
     vicon_all: ViconArrays | None = None
     calibration_spline: ViconSpline | None = None
     screened_spline: ViconSpline | None = None
+    shared: ViconFront | None = None
 
     @property
     def clock_prior_s(self) -> float:
@@ -309,14 +310,99 @@ class Front:
         return clock_prior_s(self.imu_rt, self.vicon_rt)
 
 
-def front_of(imu: ImuStream, vicon: ViconStream, config: GroundTruthConfig) -> Front:
+@dataclass
+class ViconFront:
+    """The recording-level part of the front: the Vicon re-timed, screened and fitted.
+
+    It depends on the Vicon stream and the settings only, so the IMUs of one recording share
+    it (:func:`vicon_front_of`, then ``front_of(imu, vicon, config, shared)``): the re-timing,
+    the screen and its fixed fits are computed once per recording, and the ground truth's
+    fits of the same Vicon samples (:meth:`fit`) once per distinct set of samples.
+
+    Attributes:
+        vicon: The stream it was computed from (``front_of`` checks it is the same object).
+        config: The settings it was computed with.
+        clock: The Vicon re-timing.
+        vicon_all: The re-timed Vicon.
+        vicon_rt: ``vicon_all`` without the screen's candidate intervals.
+        calibration_spline: The ``CALIBRATION_SMOOTHING_HZ`` fit of ``vicon_rt`` (None: not
+            screened).
+        screened_spline: The screen's fit of ``vicon_all`` (None: not screened).
+        screen: The screen (None: not screened).
+    """
+
+    vicon: ViconStream
+    config: GroundTruthConfig
+    clock: Retiming
+    vicon_all: ViconArrays
+    vicon_rt: ViconArrays
+    calibration_spline: ViconSpline | None
+    screened_spline: ViconSpline | None
+    screen: ViconScreen | None
+    _fits: dict[tuple[object, ...], ViconSpline] = field(default_factory=dict, repr=False)
+
+    def fit(self, vicon: ViconArrays, smoothing: Smoothing) -> ViconSpline:
+        """``fit_vicon(vicon, max_gap_s=config.max_gap_s, smoothing=smoothing)``, remembered.
+
+        The same result as the call (a deterministic function of its inputs): a ``vicon``
+        made of this front's re-timed samples (the same arrays) with the same ``valid`` mask
+        gets the fit computed for the first IMU. Any other stream is fitted as asked.
+
+        Raises:
+            InterpolationError: The Vicon cannot be fitted (not remembered).
+        """
+        base = self.vicon_all
+        if not (vicon.t is base.t and vicon.p is base.p and vicon.q_wxyz is base.q_wxyz):
+            return fit_vicon(vicon, max_gap_s=self.config.max_gap_s, smoothing=smoothing)
+        valid = None if vicon.valid is None else np.asarray(vicon.valid, bool).tobytes()
+        key = (repr(smoothing), valid)
+        if key not in self._fits:
+            self._fits[key] = fit_vicon(
+                vicon, max_gap_s=self.config.max_gap_s, smoothing=smoothing
+            )
+        return self._fits[key]
+
+
+def vicon_front_of(vicon: ViconStream, config: GroundTruthConfig) -> ViconFront | None:
+    """The recording-level front of ``vicon`` for every IMU of the recording, or None.
+
+    None where it cannot be computed: each IMU's :func:`front_of` then computes its own and
+    raises the error that names it (the same error as without sharing).
+    """
+    try:
+        vicon_t = np.asarray(vicon.t, dtype=np.float64)
+        clock = _retimed(vicon_t, vicon, config, topic_of(vicon, "<vicon>"))
+        vicon_all = ViconArrays.of(vicon, t=clock.t)
+        vicon_rt, fit, screened, screen = _screened(vicon_all, config, "")
+    except (ValueError, RuntimeError):
+        return None
+    return ViconFront(vicon, config, clock, vicon_all, vicon_rt, fit, screened, screen)
+
+
+def front_of(
+    imu: ImuStream,
+    vicon: ViconStream,
+    config: GroundTruthConfig,
+    shared: ViconFront | None = None,
+) -> Front:
+    """Steps 1-2 for one IMU: its stamps re-timed, and the Vicon's (``shared``'s when given).
+
+    ``shared`` (:func:`vicon_front_of` of the same ``vicon`` and ``config``) gives the same
+    front without re-timing, screening and fitting the Vicon again.
+    """
     where = f"IMU {topic_of(imu, '<imu>')} vs Vicon {topic_of(vicon, '<vicon>')}"
     t_stamp, acc_all, gyro_all, ok_all = _imu_arrays(imu)
     imu_clock = _retimed(t_stamp, imu, config, topic_of(imu, "<imu>"))
-    vicon_t = np.asarray(vicon.t, dtype=np.float64)
-    vicon_clock = _retimed(vicon_t, vicon, config, topic_of(vicon, "<vicon>"))
-    imu_rt, vicon_all = ImuArrays.of(imu, t=imu_clock.t), ViconArrays.of(vicon, t=vicon_clock.t)
-    vicon_rt, fit, screened, screen = _screened(vicon_all, config, where)
+    if shared is None or shared.vicon is not vicon or shared.config != config:
+        shared = None
+        vicon_t = np.asarray(vicon.t, dtype=np.float64)
+        vicon_clock = _retimed(vicon_t, vicon, config, topic_of(vicon, "<vicon>"))
+        vicon_all = ViconArrays.of(vicon, t=vicon_clock.t)
+        vicon_rt, fit, screened, screen = _screened(vicon_all, config, where)
+    else:
+        vicon_clock, vicon_all, vicon_rt = shared.clock, shared.vicon_all, shared.vicon_rt
+        fit, screened, screen = shared.calibration_spline, shared.screened_spline, shared.screen
+    imu_rt = ImuArrays.of(imu, t=imu_clock.t)
     return Front(
         where,
         imu_clock,
@@ -331,6 +417,7 @@ def front_of(imu: ImuStream, vicon: ViconStream, config: GroundTruthConfig) -> F
         vicon_all,
         fit,
         screened,
+        shared,
     )
 
 
@@ -375,6 +462,15 @@ def _confirmed_screen(
     return screen.keeping(~check.confirmed)
 
 
+def _fit(
+    front: Front, vicon: ViconArrays, config: GroundTruthConfig, smoothing: Smoothing
+) -> ViconSpline:
+    """``fit_vicon`` of ``vicon`` with the settings' gap (remembered by a shared front)."""
+    if front.shared is not None:
+        return front.shared.fit(vicon, smoothing)
+    return fit_vicon(vicon, max_gap_s=config.max_gap_s, smoothing=smoothing)
+
+
 def confirmed(front: Front, calibration: Calibration, config: GroundTruthConfig) -> Front:
     """Step 3: the screen's intervals checked with the IMU, the ground truth's Vicon fit.
 
@@ -397,7 +493,7 @@ def confirmed(front: Front, calibration: Calibration, config: GroundTruthConfig)
             all_valid = front.vicon_all.valid
             valid = np.ones(vicon.t.shape, bool) if all_valid is None else all_valid.astype(bool)
             vicon = ViconArrays.of(front.vicon_all, valid=valid & ~screen.inside(vicon.t))
-        spline = fit_vicon(vicon, max_gap_s=config.max_gap_s, smoothing=config.vicon_smoothing_hz)
+        spline = _fit(front, vicon, config, config.vicon_smoothing_hz)
     except InterpolationError as exc:
         raise GroundTruthError(f"{front.where}: {exc}") from exc
     return replace(front, vicon_rt=vicon, spline=spline, screen=screen)
@@ -453,9 +549,7 @@ def intrinsics_samples(
     spline = front.calibration_spline if nothing_put_back else None
     if spline is None:  # the IMU confirmed intervals back in (or no screen): fit them too
         try:
-            spline = fit_vicon(
-                front.vicon_rt, max_gap_s=config.max_gap_s, smoothing=CALIBRATION_SMOOTHING_HZ
-            )
+            spline = _fit(front, front.vicon_rt, config, CALIBRATION_SMOOTHING_HZ)
         except InterpolationError as exc:
             raise GroundTruthError(f"{front.where}: {exc}") from exc
     return samples_of(replace(front, spline=spline), calibration, config)

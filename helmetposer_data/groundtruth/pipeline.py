@@ -24,6 +24,7 @@ from helmetposer_data.groundtruth._model import (
 )
 from helmetposer_data.groundtruth._stages import (
     Front,
+    ViconFront,
     confirmed,
     estimated_calibration,
     front_of,
@@ -32,6 +33,7 @@ from helmetposer_data.groundtruth._stages import (
     refined_calibration,
     samples_of,
     solve_labels,
+    vicon_front_of,
 )
 from helmetposer_data.groundtruth.biases import vicon_deltas
 from helmetposer_data.groundtruth.calibration import Calibration
@@ -43,7 +45,29 @@ from helmetposer_data.groundtruth.preintegration import (
 from helmetposer_data.groundtruth.screening import reason_codes
 from helmetposer_data.streams import ImuStream, ViconStream, topic_of
 
-__all__ = ["SurveyedRecording", "compute_ground_truth", "survey_recording"]
+__all__ = [
+    "SurveyedRecording",
+    "ViconFront",
+    "compute_ground_truth",
+    "survey_recording",
+    "vicon_front",
+]
+
+
+def vicon_front(vicon: ViconStream, config: GroundTruthConfig | None = None) -> ViconFront | None:
+    """The Vicon's part of the pipeline, computed once for every IMU of a recording.
+
+    The Vicon re-timing, its screen and fixed fits (and, remembered as the IMUs ask for them,
+    the ground truth's fits of the same samples) depend on the Vicon and the settings only.
+    Pass the result as ``vicon_front=`` to :func:`compute_ground_truth`,
+    :func:`survey_recording` or :class:`SurveyedRecording` of each IMU of the recording (the
+    same ``vicon`` object and ``config``): the same results, the Vicon work done once.
+
+    Returns:
+        The shared front, or None where the Vicon cannot give one (then each IMU computes its
+        own and raises the error that names it).
+    """
+    return vicon_front_of(vicon, GroundTruthConfig() if config is None else config)
 
 
 def _survey(
@@ -71,7 +95,11 @@ def _survey(
 
 
 def survey_recording(
-    imu: ImuStream, vicon: ViconStream, config: GroundTruthConfig | None = None
+    imu: ImuStream,
+    vicon: ViconStream,
+    config: GroundTruthConfig | None = None,
+    *,
+    vicon_front: ViconFront | None = None,
 ) -> RecordingSurvey:
     """Calibration and (with ``config.intrinsics == "estimate"``) intrinsics of one IMU.
 
@@ -79,14 +107,16 @@ def survey_recording(
     first pass, whose calibrations and intrinsics are compared and combined over the
     dataset before the labels are solved (``prepare.helmet``). A failed calibration is
     returned (``error``), not raised. :class:`SurveyedRecording` gives the same survey and
-    then the labels from the same re-timed streams.
+    then the labels from the same re-timed streams. ``vicon_front``: :func:`vicon_front` of
+    the same Vicon and settings (the same result, the Vicon's work shared between IMUs).
 
     Raises:
         GroundTruthError: The streams cannot give ground truth at all (Vicon unusable, no
             overlap), whatever the calibration.
     """
     config = GroundTruthConfig() if config is None else config
-    return _survey(front_of(imu, vicon, config), config, topic_of(imu, "<imu>"))[0]
+    front = front_of(imu, vicon, config, vicon_front)
+    return _survey(front, config, topic_of(imu, "<imu>"))[0]
 
 
 class SurveyedRecording:
@@ -96,18 +126,24 @@ class SurveyedRecording:
     (the same code on the same front) and :meth:`ground_truth` is
     :func:`compute_ground_truth` (same arguments, same numbers) without re-timing and
     screening the streams again: prepare's single pass reads a bag once, surveys it and
-    builds its file.
+    builds its file. ``vicon_front``: :func:`vicon_front` of the same Vicon and settings,
+    shared by the recording's IMUs (the same results).
 
     Raises:
         GroundTruthError: (constructor) The streams cannot give ground truth at all.
     """
 
     def __init__(
-        self, imu: ImuStream, vicon: ViconStream, config: GroundTruthConfig | None = None
+        self,
+        imu: ImuStream,
+        vicon: ViconStream,
+        config: GroundTruthConfig | None = None,
+        *,
+        vicon_front: ViconFront | None = None,
     ) -> None:
         self.config = GroundTruthConfig() if config is None else config
         self._name = topic_of(imu, "<imu>")
-        self._front = front_of(imu, vicon, self.config)
+        self._front = front_of(imu, vicon, self.config, vicon_front)
         self.survey, self._confirmed = _survey(self._front, self.config, self._name)
 
     def ground_truth(
@@ -141,6 +177,7 @@ def compute_ground_truth(
     *,
     intrinsics: intr.RecordingIntrinsics | None = None,
     device: intr.DeviceIntrinsics | None = None,
+    vicon_front: ViconFront | None = None,
 ) -> GroundTruth:
     """Ground-truth pre-integration terms and biases of one IMU against the Vicon.
 
@@ -165,6 +202,9 @@ def compute_ground_truth(
         device: The device's intrinsics over its recordings
             (``intrinsics.combine_recordings``): the corrected labels use its symmetric
             part with this recording's absorbed rotation; without it, the recording's own.
+        vicon_front: :func:`vicon_front` of the same ``vicon`` and ``config``, shared by the
+            IMUs of the recording: the same result without the Vicon's re-timing, screen and
+            fits computed again (ignored when made from another stream or settings).
 
     Returns:
         The :class:`GroundTruth`. Its ``report`` holds: ``n_samples``, ``n_samples_dropped``
@@ -188,7 +228,7 @@ def compute_ground_truth(
             intrinsics could be estimated.
     """
     config = GroundTruthConfig() if config is None else config
-    front = front_of(imu, vicon, config)
+    front = front_of(imu, vicon, config, vicon_front)
     return _ground_truth(front, config, calibration, intrinsics, device, topic_of(imu, "<imu>"))
 
 

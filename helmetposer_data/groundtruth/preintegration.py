@@ -295,7 +295,9 @@ def _step_inputs(
 
 def _rotation_increments(phi: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``Exp(phi)`` and ``J_r(phi) h`` of every step (:mod:`helmetposer_data.so3`)."""
-    return so3.exp(phi), so3.right_jacobian(phi) * h[..., None, None]
+    dR, Jr = so3.exp_and_right_jacobian(phi)
+    Jr *= h[..., None, None]
+    return dR, Jr
 
 
 def _integrate_block(

@@ -209,12 +209,15 @@ def _survey_imus(
     recorded: RecordedSequence, settings: GroundTruthConfig
 ) -> tuple[dict[str, ImuSurvey], dict[str, SurveyedRecording]]:
     """Each IMU's survey, and the surveyed recordings that can go on to the labels."""
-    from helmetposer_data.groundtruth import GroundTruthError, SurveyedRecording
+    from helmetposer_data.groundtruth import GroundTruthError, SurveyedRecording, vicon_front
 
     out, surveyed = {}, {}
+    shared = vicon_front(recorded.vicon, settings)  # the Vicon's work once per recording
     for name, imu in recorded.imus.items():
         try:
-            surveyed[name] = SurveyedRecording(imu, recorded.vicon, settings)
+            surveyed[name] = SurveyedRecording(
+                imu, recorded.vicon, settings, vicon_front=shared
+            )
         except (GroundTruthError, ValueError) as exc:
             out[name] = ImuSurvey(None, error=str(exc), rescuable=False)
             continue
