@@ -270,17 +270,18 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Returns:
         (..., 4) products; ``quat_to_matrix(a (x) b) == quat_to_matrix(a) @ quat_to_matrix(b)``.
     """
-    w1, x1, y1, z1 = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
-    w2, x2, y2, z2 = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
-    return np.stack(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ],
-        axis=-1,
-    )
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    # Contiguous components (a column of an (N, 4) array is strided), written in place:
+    # the same products and sums as the formula, in the same order.
+    w1, x1, y1, z1 = (np.ascontiguousarray(a[..., i]) for i in range(4))
+    w2, x2, y2, z2 = (np.ascontiguousarray(b[..., i]) for i in range(4))
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    out[..., 1] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    out[..., 2] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    out[..., 3] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    return out
 
 
 def quat_conjugate(q_wxyz: np.ndarray) -> np.ndarray:

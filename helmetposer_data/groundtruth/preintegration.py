@@ -315,23 +315,26 @@ def _integrate_block(
     n_windows = start.shape[0]
     R = np.broadcast_to(np.eye(3), (n_windows, 3, 3)).copy()
     J_gamma = np.zeros((n_windows, 3, 3))
-    alpha = np.zeros((n_windows, 3))
-    beta = np.zeros((n_windows, 3))
-    J_alpha_ba = np.zeros((n_windows, 3, 3))
-    J_alpha_bg = np.zeros((n_windows, 3, 3))
-    J_beta_ba = np.zeros((n_windows, 3, 3))
-    J_beta_bg = np.zeros((n_windows, 3, 3))
+    # The position and velocity terms with their bias Jacobians side by side, columns
+    # [value | d/db_a | d/db_g]: alpha, J_alpha_ba, J_alpha_bg in ``pos``, the beta terms in
+    # ``vel``, this step's increments (rotated force and its derivatives) in ``inc``. One
+    # update of the stacked arrays does the same element-wise products and sums as one
+    # update per term.
+    pos = np.zeros((n_windows, 3, 7))
+    vel = np.zeros((n_windows, 3, 7))
+    inc = np.empty((n_windows, 3, 7))
     # Rotated specific force R f and its derivatives: d/db_a = -R and
     # d/db_g = -R [f]x J_gamma = -[R f]x R J_gamma.
     a_rot = np.einsum("kij,kj->ki", R, force[0])
     da_dbg = np.zeros((n_windows, 3, 3))
     for i in range(h_all.shape[0]):
-        h = h_all[i][:, None]
-        h3 = h[..., None]
+        h = h_all[i][:, None, None]
         R1 = R @ dR_all[i]
         J1 = np.swapaxes(dR_all[i], 1, 2) @ J_gamma - Jr_h_all[i]
         if scheme == "euler":
-            a_step, da_dba, da_dbg_step = a_rot, -R, da_dbg
+            inc[..., 0] = a_rot
+            np.negative(R, out=inc[..., 1:4])
+            inc[..., 4:] = da_dbg
             a_rot = np.einsum("kij,kj->ki", R1, force[i + 1])
             da_dbg = -so3.skew(a_rot) @ (R1 @ J1)
         else:
@@ -339,27 +342,21 @@ def _integrate_block(
             # one's is carried over as the following step's first.
             a_next = np.einsum("kij,kj->ki", R1, force[i + 1])
             da_dbg_next = -so3.skew(a_next) @ (R1 @ J1)
-            a_step = 0.5 * (a_rot + a_next)
-            da_dba = -0.5 * (R + R1)
-            da_dbg_step = 0.5 * (da_dbg + da_dbg_next)
+            np.multiply(0.5, a_rot + a_next, out=inc[..., 0])
+            np.multiply(-0.5, R + R1, out=inc[..., 1:4])
+            np.multiply(0.5, da_dbg + da_dbg_next, out=inc[..., 4:])
             a_rot, da_dbg = a_next, da_dbg_next
-        half_h2 = 0.5 * h * h
-        half_h2_3 = half_h2[..., None]
-        alpha += beta * h + a_step * half_h2
-        J_alpha_ba += J_beta_ba * h3 + da_dba * half_h2_3
-        J_alpha_bg += J_beta_bg * h3 + da_dbg_step * half_h2_3
-        beta += a_step * h
-        J_beta_ba += da_dba * h3
-        J_beta_bg += da_dbg_step * h3
+        pos += vel * h + inc * (0.5 * h * h)
+        vel += inc * h
         R, J_gamma = R1, J1
     return {
-        "alpha": alpha,
-        "beta": beta,
+        "alpha": pos[..., 0],
+        "beta": vel[..., 0],
         "R": R,
-        "J_alpha_ba": J_alpha_ba,
-        "J_alpha_bg": J_alpha_bg,
-        "J_beta_ba": J_beta_ba,
-        "J_beta_bg": J_beta_bg,
+        "J_alpha_ba": pos[..., 1:4],
+        "J_alpha_bg": pos[..., 4:],
+        "J_beta_ba": vel[..., 1:4],
+        "J_beta_bg": vel[..., 4:],
         "J_gamma_bg": J_gamma,
     }
 
