@@ -54,7 +54,7 @@ from helmetposer_data.config import (
     DEFAULT_SMOOTHING_HZ,
     GroundTruthConfig,
 )
-from helmetposer_data.groundtruth import compute_ground_truth
+from helmetposer_data.groundtruth import compute_ground_truth, vicon_front
 from helmetposer_data.groundtruth.calibration import Calibration, calibrate
 from helmetposer_data.groundtruth.preintegration import preintegrate
 from helmetposer_data.metrics import evaluate_correction, oracle_report
@@ -134,8 +134,15 @@ def run_speed(args) -> str:
     gravity = synthetic.load_truth(paths.truth).gravity
     config = GroundTruthConfig(gravity=gravity)
     # Interleaved repetitions, so that a change of machine load hits all three alike.
-    whole, cal_times, rest, plain = [], [], [], []
+    whole, cal_times, rest, plain, pair = [], [], [], [], []
     plain_config = replace(config, **PLAIN)
+
+    def both_imus() -> None:
+        """Both IMUs of the sequence as prepare computes them: the Vicon's work shared."""
+        shared = vicon_front(vicon, config)
+        for other in recording.imus.values():
+            compute_ground_truth(other, vicon, config, vicon_front=shared)
+
     for _ in range(args.repeat):
         sec, gt = best_of(1, compute_ground_truth, imu, vicon, config)
         whole.append(sec)
@@ -143,6 +150,7 @@ def run_speed(args) -> str:
         sec, cal = best_of(1, calibrate, imu, vicon, gravity=gravity)
         cal_times.append(sec)
         rest.append(best_of(1, compute_ground_truth, imu, vicon, config, cal)[0])
+        pair.append(best_of(1, both_imus)[0])
     t_whole, t_cal, t_rest = min(whole), min(cal_times), min(rest)
     n_passes = int(gt.biases.n_iter[gt.valid].max())  # zero bias + re-integrations
 
@@ -164,6 +172,7 @@ def run_speed(args) -> str:
         ("ground truth with a given calibration", t_rest, ""),
         ("**whole pipeline** (compute_ground_truth)", t_whole, ""),
         ("whole pipeline, issue-10 steps off (version 1)", min(plain), ""),
+        ("**both IMUs of the sequence**, Vicon front shared (prepare)", min(pair), "< 1 s"),
         ("pre-integration pass, ours midpoint", t_ours_mid, "1.0x"),
         ("pre-integration pass, ours euler", t_ours_eul, f"{t_ours_mid / t_ours_eul:.2f}x"),
         ("(a) gtsam per-window loop (euler)", t_gtsam, f"ours {t_gtsam / t_ours_eul:.1f}x faster"),

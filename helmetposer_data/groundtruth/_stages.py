@@ -263,8 +263,9 @@ def _tilted(
     config: GroundTruthConfig,
 ) -> tuple[GroundTruthDeltas, WindowBiases, WorldTilt]:
     """The world tilt from the level solution; deltas and biases re-solved with it."""
-    R0 = so3.quat_to_matrix(np.where(np.isfinite(track.q_wxyz), track.q_wxyz, 1.0))
-    gain = gravity_gain(lin, deltas, R0[windows.start])
+    q0 = track.q_wxyz[windows.start]  # the rotations at the window starts only
+    R0 = so3.quat_to_matrix(np.where(np.isfinite(q0), q0, 1.0))
+    gain = gravity_gain(lin, deltas, R0)
     tilt = estimate_tilt(
         windows.t_mid,
         biases.bias_acc,
