@@ -24,6 +24,7 @@ __all__ = [
     "euler_zyx_to_matrix",
     "euler_zyx_to_quat",
     "exp",
+    "exp_and_right_jacobian",
     "log",
     "matrix_to_quat",
     "quat_conjugate",
@@ -113,6 +114,28 @@ def right_jacobian(phi: np.ndarray) -> np.ndarray:
     _, b, c = _exp_coefficients(phi)
     k = skew(phi)
     return np.asarray(np.eye(3) - b[..., None, None] * k + c[..., None, None] * (k @ k))
+
+
+def exp_and_right_jacobian(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(exp(phi), right_jacobian(phi))`` with the coefficients and ``[phi]x^2`` computed once.
+
+    The same operations as the two functions, so the same numbers, bit for bit.
+
+    Args:
+        phi: (..., 3) rotation vectors [rad].
+
+    Returns:
+        (..., 3, 3) rotation matrices and (..., 3, 3) right Jacobians.
+    """
+    phi = np.asarray(phi, dtype=np.float64)
+    a, b, c = _exp_coefficients(phi)
+    k = skew(phi)
+    kk = k @ k
+    b = b[..., None, None]
+    eye = np.eye(3)
+    R = np.asarray(eye + a[..., None, None] * k + b * kk)
+    Jr = np.asarray(eye - b * k + c[..., None, None] * kk)
+    return R, Jr
 
 
 def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
@@ -247,17 +270,18 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Returns:
         (..., 4) products; ``quat_to_matrix(a (x) b) == quat_to_matrix(a) @ quat_to_matrix(b)``.
     """
-    w1, x1, y1, z1 = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
-    w2, x2, y2, z2 = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
-    return np.stack(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ],
-        axis=-1,
-    )
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    # Contiguous components (a column of an (N, 4) array is strided), written in place:
+    # the same products and sums as the formula, in the same order.
+    w1, x1, y1, z1 = (np.ascontiguousarray(a[..., i]) for i in range(4))
+    w2, x2, y2, z2 = (np.ascontiguousarray(b[..., i]) for i in range(4))
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    out[..., 1] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    out[..., 2] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    out[..., 3] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    return out
 
 
 def quat_conjugate(q_wxyz: np.ndarray) -> np.ndarray:
