@@ -11,7 +11,8 @@ corrected_labels=True`` (both passes: per recording, then the device-wide values
    calibration with and without intrinsics;
 2. per IMU, the device estimate combined over the recordings against the pooled truth;
 3. labels: paper labels vs the twin's effective per-window error and vs its additive bias,
-   corrected labels (window and denoised) vs the additive bias (RMS over valid windows);
+   corrected labels (window and denoised) vs the additive bias (RMS over valid windows), and
+   the corrected accel labels' mean offset per recording (max and mean over the recordings);
 4. the calibration spread over the recordings (deg, mm), with and without intrinsics;
 5. wall times of both preparations.
 
@@ -136,9 +137,11 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
     print("\n## 3. Labels (RMS over valid windows; acc [m/s^2], gyro [rad/s])\n")
     print(
         "| recording | IMU | paper vs effective acc / gyro | paper vs additive bias acc / gyro | "
-        "corrected vs bias acc / gyro | corrected denoised vs bias acc / gyro |"
+        "corrected vs bias acc / gyro | corrected denoised vs bias acc / gyro | "
+        "corrected acc mean offset x / y / z |"
     )
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    offsets: dict[str, list[np.ndarray]] = {name: [] for name in IMUS}
     for seq in seqs:
         truth = truths[seq]
         for name in IMUS:
@@ -152,12 +155,32 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
             ]
             c = imu.corrected
             assert c is not None
+            offset = np.mean(c.biases.bias_acc[v] - bias[0][v], axis=0)
+            offsets[name].append(offset)
             print(
                 f"| {seq} | {name} | {_pair(imu.bias_acc, imu.bias_gyro, eff, v)} | "
                 f"{_pair(imu.bias_acc, imu.bias_gyro, bias, v)} | "
                 f"{_pair(c.biases.bias_acc, c.biases.bias_gyro, bias, v)} | "
-                f"{_pair(c.bias_acc_denoised, c.bias_gyro_denoised, bias, v)} |"
+                f"{_pair(c.bias_acc_denoised, c.bias_gyro_denoised, bias, v)} | "
+                f"{_xyz(offset)} |"
             )
+    print(
+        "\nCorrected accel labels (the device's intrinsics, as prepared) minus the additive "
+        "bias, mean over each recording's valid windows [m/s^2]:\n"
+    )
+    print("| IMU | recordings | max abs (x / y / z) | mean (x / y / z) |")
+    print("| --- | ---: | --- | --- |")
+    for name, rows in offsets.items():
+        table = np.array(rows)
+        print(
+            f"| {name} | {len(rows)} | {_xyz(np.max(np.abs(table), axis=0))} | "
+            f"{_xyz(np.mean(table, axis=0), signed=True)} |"
+        )
+
+
+def _xyz(values: np.ndarray, *, signed: bool = False) -> str:
+    form = "{:+.4f}" if signed else "{:.4f}"
+    return " / ".join(form.format(float(x)) for x in values)
 
 
 def _pair(acc: np.ndarray, gyro: np.ndarray, ref: list[np.ndarray], valid: np.ndarray) -> str:
