@@ -42,7 +42,7 @@ def _label_rms(calibration: Calibration | None) -> tuple[float, float]:
     )
 
 
-@pytest.mark.parametrize("index,name", enumerate(CALIBRATIONS))
+@pytest.mark.parametrize("index,name", list(enumerate(CALIBRATIONS)))
 def test_euroc_gyro_labels_not_worse_than_a2451b2(index: int, name: str) -> None:
     gyro, _ = _label_rms(CALIBRATIONS[name])
     assert gyro <= A2451B2_GYRO[index]
@@ -56,7 +56,7 @@ def test_euroc_gyro_labels_not_worse_than_a2451b2(index: int, name: str) -> None
     "alone (4-5 Hz) meets it here but makes the twin's accel labels 7-55 % worse against the "
     "truth (docs/GROUNDTRUTH.md, 'Real motion capture')",
 )
-@pytest.mark.parametrize("index,name", enumerate(CALIBRATIONS))
+@pytest.mark.parametrize("index,name", list(enumerate(CALIBRATIONS)))
 def test_euroc_acc_labels_not_worse_than_a2451b2(index: int, name: str) -> None:
     _, acc = _label_rms(CALIBRATIONS[name])
     assert acc <= A2451B2_ACC[index]
