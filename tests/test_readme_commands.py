@@ -559,6 +559,7 @@ def test_convert_bag_reads_a_custom_vicon_type(own_bag: tuple[Path, Path, Path])
     calibration must be the twin's (a swapped quaternion order would be tens of degrees off).
     """
     from helmetposer_data import bag, convert_bag, open_sequence
+    from helmetposer_data.cache.build import GravityWarning
 
     mine, standard, _ = own_bag
     vicon = bag.read_vicon(mine, OWN_TOPICS["vicon"])
@@ -570,10 +571,13 @@ def test_convert_bag_reads_a_custom_vicon_type(own_bag: tuple[Path, Path, Path])
     topics = {"imu": OWN_TOPICS["livox"]}
     out = mine.parent / "convert" / "mine.h5"
     ref_out = mine.parent / "convert" / "standard.h5"
-    seq = open_sequence(convert_bag(mine, out, imu_topics=topics, vicon_topic="/vrpn/helmet"))
-    ref = open_sequence(
-        convert_bag(standard, ref_out, imu_topics=topics, vicon_topic="/vrpn/helmet")
-    )
+    # The README's call sets no gravity: the user is told which one was used and how to set it.
+    with pytest.warns(GravityWarning, match=r"gravity 9\.781 m/s\^2 used for mine"):
+        seq = open_sequence(convert_bag(mine, out, imu_topics=topics, vicon_topic="/vrpn/helmet"))
+    with pytest.warns(GravityWarning, match="GroundTruthConfig"):
+        ref = open_sequence(
+            convert_bag(standard, ref_out, imu_topics=topics, vicon_topic="/vrpn/helmet")
+        )
     imu, ref_imu = seq.imu("imu"), ref.imu("imu")
     np.testing.assert_array_equal(imu.bias_acc, ref_imu.bias_acc)
     np.testing.assert_array_equal(imu.bias_gyro, ref_imu.bias_gyro)
