@@ -94,3 +94,58 @@ def test_a_recording_that_cannot_separate_an_element_holds_and_reports_it() -> N
     assert len(acc.held) == 3
     report = acc.to_dict()
     assert sum(1 for row in report["excited"] for v in row if not v) == 3  # type: ignore[union-attr]
+
+
+def _linear_twin(rise_C: float, k_s: np.ndarray, G: np.ndarray) -> dict[str, np.ndarray]:
+    """A twin truth mapping for one IMU: a known M, a constant warm-up rise, a g-sensitivity."""
+    rng = np.random.default_rng(11)
+    t = np.arange(0.0, 40.0, 1.0 / RATE_HZ)
+    phase = rng.uniform(0, 2 * math.pi, size=(3, 3))
+    freq = np.array([0.7, 1.3, 1.9])
+    x = sum(np.sin(2 * math.pi * f * t[:, None] + phase[i]) for i, f in enumerate(freq))
+    f_I = np.array([0.0, 0.0, 9.81]) + 2.0 * x[:, ::-1]
+    M = np.eye(3) + np.array([[0.004, 0.012, -0.015], [0.018, -0.005, 0.010], [-0.011, 0.014, 0.003]])
+    error = x @ (M - np.eye(3)).T + rise_C * k_s * x + f_I @ G.T
+    bias = 0.01 + 1e-3 * t[:, None] * np.ones(3)
+    return {
+        "imu/t_rel": t,
+        "imu/omega_I": x,
+        "imu/f_I": f_I,
+        "imu/error_gyro": error + bias,
+        "imu/bias_gyro": bias,
+        "M": M,
+    }
+
+
+def test_effective_truth_is_the_device_matrix_of_a_linear_sensor() -> None:
+    """No g-sensitivity: the truth is M - I plus the (constant) warm-up term, exactly.
+
+    Independent reference: the twin's own parameters; the band regression of a linear
+    sensor must return them to round-off whatever the motion.
+    """
+    from tests.support.helmet_truth import effective_intrinsics
+
+    k_s = np.array([4e-4, -2e-4, 1e-4])
+    twin = _linear_twin(5.0, k_s, np.zeros((3, 3)))
+    idx = np.arange(twin["imu/t_rel"].size)
+    E = effective_intrinsics(twin, "imu", idx, "gyro")
+    expected = twin["M"] - np.eye(3) + np.diag(5.0 * k_s)
+    assert np.abs(E - expected).max() < 1e-9
+
+
+def test_effective_truth_takes_the_g_sensitivity_a_linear_fit_must_take() -> None:
+    """A g-sensitivity ``G f`` with ``f`` a linear function of the rate is an E of ``G A``.
+
+    The twin's ``f = g + A x`` (A a known 3x3, here 2 x the axis reversal): ``G f`` is a
+    constant (a bias) plus ``G A x``, which any linear model must take as intrinsics. The
+    earlier truth (``M - I`` only) missed it.
+    """
+    from tests.support.helmet_truth import effective_intrinsics
+
+    G = np.full((3, 3), 1.8e-4) * np.array([[1, -1, 0.5], [0.3, 1, -1], [-0.7, 0.2, 1]])
+    twin = _linear_twin(0.0, np.zeros(3), G)
+    idx = np.arange(twin["imu/t_rel"].size)
+    E = effective_intrinsics(twin, "imu", idx, "gyro")
+    A = 2.0 * np.eye(3)[::-1]
+    assert np.abs(E - (twin["M"] - np.eye(3) + G @ A)).max() < 1e-9
+    assert np.abs(G @ A).max() > 1e-4  # as large as the Livox gyro's standard errors

@@ -3,11 +3,12 @@
 Shared by ``tests/test_helmet.py`` and ``benchmarks/bench_helmet.py``.
 
 The twin's sensitivity is ``M(t) = M + diag(k_s) (T(t) - T0)`` (``synthetic.devices``): a
-fixed device matrix plus a warm-up term. An estimate over a recording sees the
-excitation-weighted mean of the warm-up term, so the intrinsics it should find are
-:func:`effective_intrinsics` (``M - I`` plus ``diag(k_s)`` times the mean rise weighted by the
-square of the centred true rate / specific force per axis, plus, for the accelerometer, the
-linear part of its second-order nonlinearity, :func:`quadratic_slope`). Estimates are compared on
+fixed device matrix plus a warm-up term, and the gyro's g-sensitivity and both sensors'
+second-order terms beside it. An estimate over a recording sees what a linear model of all
+of that gives on the recording's motion, so the intrinsics it should find are
+:func:`effective_intrinsics`: the least-squares map of the true rate / specific force onto
+the twin's noise-free, bias-free measurement in the fit's band (3 Hz, integrated and
+detrended per bias segment). Estimates are compared on
 their symmetric parts: the antisymmetric part of ``E`` is a rotation of the IMU axes that
 the calibration's ``R_HI`` takes (``intrinsics`` module docstring).
 """
@@ -31,31 +32,77 @@ class Truth(Protocol):
     def __getitem__(self, key: str, /) -> np.ndarray: ...
 
 
-_KEYS: dict[Sensor, tuple[str, str, str]] = {
-    "gyro": ("M_gyro", "gyro_scale_tc", "omega_I"),
-    "accel": ("M_acc", "acc_scale_tc", "f_I"),
-}
-
-
 def symmetric(E: np.ndarray) -> np.ndarray:
     """Symmetric part of a 3x3 matrix."""
     return 0.5 * (E + E.T)
 
 
-def effective_intrinsics(truth: Truth, imu: str, idx: np.ndarray, sensor: Sensor) -> np.ndarray:
+def effective_intrinsics(
+    truth: Truth,
+    imu: str,
+    idx: np.ndarray,
+    sensor: Sensor,
+    lowpass_hz: float = 3.0,
+    segment_s: float | None = None,
+) -> np.ndarray:
     """(3,3) the intrinsics the samples ``idx`` of a recording should give (module docstring).
 
-    ``idx``: the samples the pipeline used (``GroundTruth.imu_index``).
+    The E a linear model of the twin's sensor should give on this motion: the
+    least-squares map of the true rate / specific force onto the twin's noise-free,
+    bias-free measurement (``x + error - bias``: ``M(t) x``, the warm-up term, the gyro's
+    ``G f`` and ``Q f^2``, the accel's ``K_2 f^2``) in the band the fit uses (both sides
+    low-passed at ``lowpass_hz``, integrated once from each bias segment's start and
+    detrended per segment with a constant and a slope). Computed here on the twin's true
+    signals, independently of the estimator's code. Issue 14: the earlier truth
+    (``M - I`` plus the excitation-weighted warm-up plus :func:`quadratic_slope` on the
+    diagonal) left out the gyro's g-sensitivity, whose projection on the rate (gravity in
+    the IMU frame turns with the rotation) moved the Livox gyro's effective E by up to
+    0.08 %, as much as its standard errors (RMS z 1.11 -> 0.94 on 30 training recordings).
+
+    ``idx``: the samples the pipeline used (``GroundTruth.imu_index``); ``segment_s``: the
+    fit's bias segment (default: ``intrinsics.DEFAULT_SEGMENT_S[sensor]``).
     """
-    M_key, tc_key, x_key = _KEYS[sensor]
-    rise = truth[f"{imu}/temperature_C"][idx] - truth[f"{imu}/temperature_start_C"]
-    x = truth[f"{imu}/{x_key}"][idx]
-    weight = (x - x.mean(axis=0)) ** 2
-    mean_rise = (weight * rise[:, None]).sum(axis=0) / weight.sum(axis=0)
-    E = truth[f"{imu}/{M_key}"] - np.eye(3) + np.diag(truth[f"{imu}/{tc_key}"] * mean_rise)
-    if sensor == "accel":
-        E = E + np.diag(quadratic_slope(truth, imu, idx))
-    return np.asarray(E)
+    from scipy.signal import butter, sosfiltfilt
+
+    from helmetposer_data.groundtruth.intrinsics import DEFAULT_SEGMENT_S
+
+    x_key, error_key, bias_key = _SIGNALS[sensor]
+    idx = np.asarray(idx)
+    t = np.asarray(truth[f"{imu}/t_rel"], dtype=np.float64)
+    x = np.asarray(truth[f"{imu}/{x_key}"], dtype=np.float64)
+    error = np.asarray(truth[f"{imu}/{error_key}"]) - np.asarray(truth[f"{imu}/{bias_key}"])
+    y = x + error
+    rate = 1.0 / float(np.median(np.diff(t)))
+    sos = butter(4, lowpass_hz, fs=rate, output="sos")
+    t, x, y = t[idx], sosfiltfilt(sos, x, axis=0)[idx], sosfiltfilt(sos, y, axis=0)[idx]
+    length = DEFAULT_SEGMENT_S[sensor] if segment_s is None else segment_s
+    X, Y = _segment_band(t, x, length), _segment_band(t, y, length)
+    M = np.linalg.solve(X.T @ X, X.T @ Y).T
+    return np.asarray(M - np.eye(3))
+
+
+_SIGNALS: dict[Sensor, tuple[str, str, str]] = {
+    "gyro": ("omega_I", "error_gyro", "bias_gyro"),
+    "accel": ("f_I", "error_acc", "bias_acc"),
+}
+
+
+def _segment_band(t: np.ndarray, v: np.ndarray, segment_s: float) -> np.ndarray:
+    """(n,3) ``v`` integrated from each segment's start, minus its per-segment line."""
+    seg = np.floor((t - t[0]) / segment_s).astype(np.int64)
+    starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
+    out = np.zeros_like(v)
+    for a, b in zip(starts, np.r_[starts[1:], t.size], strict=True):
+        if b - a < 3:
+            continue
+        tt, part = t[a:b], v[a:b]
+        step = np.zeros_like(part)
+        step[1:] = 0.5 * (part[1:] + part[:-1]) * np.diff(tt)[:, None]
+        integral = np.cumsum(step, axis=0)
+        u = (2.0 * tt - tt[0] - tt[-1]) / (tt[-1] - tt[0])
+        basis = np.stack([np.ones_like(u), u], axis=1)
+        out[a:b] = integral - basis @ np.linalg.lstsq(basis, integral, rcond=None)[0]
+    return out
 
 
 def quadratic_slope(
