@@ -104,7 +104,9 @@ def _linear_twin(rise_C: float, k_s: np.ndarray, G: np.ndarray) -> dict[str, np.
     freq = np.array([0.7, 1.3, 1.9])
     x = sum(np.sin(2 * math.pi * f * t[:, None] + phase[i]) for i, f in enumerate(freq))
     f_I = np.array([0.0, 0.0, 9.81]) + 2.0 * x[:, ::-1]
-    M = np.eye(3) + np.array([[0.004, 0.012, -0.015], [0.018, -0.005, 0.010], [-0.011, 0.014, 0.003]])
+    M = np.eye(3) + np.array(
+        [[0.004, 0.012, -0.015], [0.018, -0.005, 0.010], [-0.011, 0.014, 0.003]]
+    )
     error = x @ (M - np.eye(3)).T + rise_C * k_s * x + f_I @ G.T
     bias = 0.01 + 1e-3 * t[:, None] * np.ones(3)
     return {
