@@ -27,6 +27,8 @@ Usage:
     python benchmarks/bench_intrinsics.py [--duration 300] [--repeat 5] [--segment-s 2]
     python benchmarks/bench_intrinsics.py --accuracy [--seeds 4]
     python benchmarks/bench_intrinsics.py --coverage 20 [--duration 120] [--smooth]
+    python benchmarks/bench_intrinsics.py --coverage 30 --duration 120 --train \
+        [--without g_sensitivity]  # the diagnosis: own recordings, one effect off
 """
 
 from __future__ import annotations
@@ -190,7 +192,10 @@ def coverage(args: argparse.Namespace) -> None:
     realism = synthetic.RealismConfig()
     if args.smooth:
         realism = realism.smooth_motion()
+    realism = realism.without(*[n for n in args.without.split(",") if n])
     sequences = ("A_w", "A_r", "A_c", "B_w", "B_r", "B_c")
+    if args.train:  # the diagnosis recordings (issue 14 item 3), never the benchmark's
+        sequences = ("G_w", "G_r", "G_c", "H_w", "H_r", "H_c")
     within: dict[tuple[str, str, str], list[int]] = {}
     z2: dict[tuple[str, str], list[float]] = {}
     held: dict[tuple[str, str], int] = {}
@@ -198,6 +203,8 @@ def coverage(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory() as folder:
         for k in range(args.coverage):
             seq, seed = sequences[k % len(sequences)], 100 * k + k // len(sequences)
+            if args.train:
+                seed = 9000 + 53 * k
             for imu in TOPICS:
                 own, framed = twin_intrinsics(Path(folder), seq, seed, args.duration, imu, realism)
                 offsets.setdefault(imu, []).append(corrected_offset(Path(folder), seq, imu))
@@ -275,6 +282,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--coverage", type=int, default=0, help="twin recordings (0: off)")
     parser.add_argument("--smooth", action="store_true", help="coverage on the smooth motion")
+    parser.add_argument("--without", default="", help="coverage: twin effects off (a,b,...)")
+    parser.add_argument(
+        "--train", action="store_true", help="coverage on G_*, H_*, seeds 9000 + 53 k"
+    )
     args = parser.parse_args()
     if args.coverage:
         coverage(args)

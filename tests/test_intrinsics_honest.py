@@ -125,12 +125,12 @@ def test_effective_truth_is_the_device_matrix_of_a_linear_sensor() -> None:
     Independent reference: the twin's own parameters; the band regression of a linear
     sensor must return them to round-off whatever the motion.
     """
-    from tests.support.helmet_truth import effective_intrinsics
+    from tests.support.helmet_truth import linear_effective_intrinsics
 
     k_s = np.array([4e-4, -2e-4, 1e-4])
     twin = _linear_twin(5.0, k_s, np.zeros((3, 3)))
     idx = np.arange(twin["imu/t_rel"].size)
-    E = effective_intrinsics(twin, "imu", idx, "gyro")
+    E = linear_effective_intrinsics(twin, "imu", idx, "gyro")
     expected = twin["M"] - np.eye(3) + np.diag(5.0 * k_s)
     assert np.abs(E - expected).max() < 1e-9
 
@@ -142,12 +142,12 @@ def test_effective_truth_takes_the_g_sensitivity_a_linear_fit_must_take() -> Non
     constant (a bias) plus ``G A x``, which any linear model must take as intrinsics. The
     earlier truth (``M - I`` only) missed it.
     """
-    from tests.support.helmet_truth import effective_intrinsics
+    from tests.support.helmet_truth import linear_effective_intrinsics
 
     G = np.full((3, 3), 1.8e-4) * np.array([[1, -1, 0.5], [0.3, 1, -1], [-0.7, 0.2, 1]])
     twin = _linear_twin(0.0, np.zeros(3), G)
     idx = np.arange(twin["imu/t_rel"].size)
-    E = effective_intrinsics(twin, "imu", idx, "gyro")
+    E = linear_effective_intrinsics(twin, "imu", idx, "gyro")
     A = 2.0 * np.eye(3)[::-1]
     assert np.abs(E - (twin["M"] - np.eye(3) + G @ A)).max() < 1e-9
     assert np.abs(G @ A).max() > 1e-4  # as large as the Livox gyro's standard errors

@@ -6,9 +6,10 @@ The twin's sensitivity is ``M(t) = M + diag(k_s) (T(t) - T0)`` (``synthetic.devi
 fixed device matrix plus a warm-up term, and the gyro's g-sensitivity and both sensors'
 second-order terms beside it. An estimate over a recording sees what a linear model of all
 of that gives on the recording's motion, so the intrinsics it should find are
-:func:`effective_intrinsics`: the least-squares map of the true rate / specific force onto
+:func:`linear_effective_intrinsics`: the least-squares map of the true rate / specific force onto
 the twin's noise-free, bias-free measurement in the fit's band (3 Hz, integrated and
-detrended per bias segment). Estimates are compared on
+detrended per bias segment; the coverage truth). :func:`effective_intrinsics` keeps the
+earlier device-level truth of the accuracy targets. Estimates are compared on
 their symmetric parts: the antisymmetric part of ``E`` is a rotation of the IMU axes that
 the calibration's ``R_HI`` takes (``intrinsics`` module docstring).
 """
@@ -37,7 +38,7 @@ def symmetric(E: np.ndarray) -> np.ndarray:
     return 0.5 * (E + E.T)
 
 
-def effective_intrinsics(
+def linear_effective_intrinsics(
     truth: Truth,
     imu: str,
     idx: np.ndarray,
@@ -103,6 +104,32 @@ def _segment_band(t: np.ndarray, v: np.ndarray, segment_s: float) -> np.ndarray:
         basis = np.stack([np.ones_like(u), u], axis=1)
         out[a:b] = integral - basis @ np.linalg.lstsq(basis, integral, rcond=None)[0]
     return out
+
+
+_KEYS: dict[Sensor, tuple[str, str, str]] = {
+    "gyro": ("M_gyro", "gyro_scale_tc", "omega_I"),
+    "accel": ("M_acc", "acc_scale_tc", "f_I"),
+}
+
+
+def effective_intrinsics(truth: Truth, imu: str, idx: np.ndarray, sensor: Sensor) -> np.ndarray:
+    """(3,3) ``M - I`` plus the excitation-weighted warm-up plus :func:`quadratic_slope`.
+
+    The device-level truth of the accuracy targets (``tests/test_helmet.py``,
+    ``bench_helmet.py``); it leaves out the gyro's g-sensitivity projection, which
+    :func:`linear_effective_intrinsics` (the coverage truth) includes.
+
+    ``idx``: the samples the pipeline used (``GroundTruth.imu_index``).
+    """
+    M_key, tc_key, x_key = _KEYS[sensor]
+    rise = truth[f"{imu}/temperature_C"][idx] - truth[f"{imu}/temperature_start_C"]
+    x = truth[f"{imu}/{x_key}"][idx]
+    weight = (x - x.mean(axis=0)) ** 2
+    mean_rise = (weight * rise[:, None]).sum(axis=0) / weight.sum(axis=0)
+    E = truth[f"{imu}/{M_key}"] - np.eye(3) + np.diag(truth[f"{imu}/{tc_key}"] * mean_rise)
+    if sensor == "accel":
+        E = E + np.diag(quadratic_slope(truth, imu, idx))
+    return np.asarray(E)
 
 
 def quadratic_slope(
@@ -195,7 +222,7 @@ def frame_error_deg(R_HI: np.ndarray, truth: Truth, imu: str) -> float:
 def framed_intrinsics(
     truth: Truth, imu: str, idx: np.ndarray, sensor: Sensor, R_HI: np.ndarray
 ) -> np.ndarray:
-    """(3,3) :func:`effective_intrinsics` in the frame of a calibration's ``R_HI``.
+    """(3,3) :func:`linear_effective_intrinsics` in the frame of a calibration's ``R_HI``.
 
     An estimate is made against the truth moved to the IMU frame of the calibration in use,
     ``x_cal = R_HI^T R_true x``, so the matrix it should find is ``M R_true^T R_HI - I``
@@ -203,7 +230,7 @@ def framed_intrinsics(
     neglects ``E [delta]x``: 0.02 % for 2 % cross-axis errors and a 0.5 deg ``R_HI``
     error, as large as the standard errors.
     """
-    M = np.eye(3) + effective_intrinsics(truth, imu, idx, sensor)
+    M = np.eye(3) + linear_effective_intrinsics(truth, imu, idx, sensor)
     return M @ (np.asarray(truth[f"{imu}/R_HI"]).T @ np.asarray(R_HI)) - np.eye(3)
 
 
