@@ -38,6 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.interpolate import PPoly
 
 from helmetposer_data import so3
 from helmetposer_data.config import CALIBRATION_SMOOTHING_HZ, Smoothing
@@ -355,11 +356,26 @@ def _lowpass_runs(
         )
         if grid is run:  # evenly spaced: the filtered samples are the values at the stamps
             value[lo:hi] = filtered
-            derivative[lo:hi] = cubic_spline(grid, filtered[:, :3])(run, 1)
+            derivative[lo:hi] = _derivative_at_knots(cubic_spline(grid, filtered[:, :3]))
         else:
             spline = cubic_spline(grid, filtered)
-            value[lo:hi], derivative[lo:hi] = spline(run), spline(run, 1)[:, :3]
+            value[lo:hi] = spline(run)
+            first = PPoly.construct_fast(spline.c[..., :3], spline.x)  # the gyro columns
+            derivative[lo:hi] = first(run, 1)
     return value, derivative
+
+
+def _derivative_at_knots(spline: PPoly) -> np.ndarray:
+    """``spline(spline.x, 1)`` of a cubic, without the evaluation.
+
+    At a knot that starts a piece the derivative is the piece's linear coefficient
+    (``PPoly`` evaluates ``c2 + 0 * ...`` there: the same number, ``+ 0.0`` making a -0.0
+    a 0.0 as it does); the last knot ends the last piece and is evaluated.
+    """
+    out = np.empty((spline.x.shape[0], *spline.c.shape[2:]))
+    np.add(spline.c[2], 0.0, out=out[:-1])
+    out[-1:] = spline(spline.x[-1:], 1)
+    return out
 
 
 def _usable_for_offsets(spline: ViconSpline, t: np.ndarray, max_offset_s: float) -> np.ndarray:

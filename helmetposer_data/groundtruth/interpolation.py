@@ -305,13 +305,19 @@ def cubic_spline(x: np.ndarray, y: np.ndarray) -> PPoly:
             "a cubic spline needs strictly increasing finite knots and finite values"
         )
     dxr = dx[:, None]
-    slope = np.diff(y, axis=0) / dxr
+    # The element-wise operations below are scipy's, in its order, written into buffers
+    # (``out=``) instead of fresh temporaries: the same numbers, fewer large allocations.
+    slope = np.diff(y, axis=0).astype(np.float64, copy=False)
+    np.divide(slope, dxr, out=slope)
     banded = np.zeros((3, n))
     rhs = np.empty(y.shape)
     banded[1, 1:-1] = 2 * (dx[:-1] + dx[1:])
     banded[0, 2:] = dx[:-1]
     banded[-1, :-2] = dx[1:]
-    rhs[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
+    inner = rhs[1:-1]
+    np.multiply(dxr[1:], slope[:-1], out=inner)
+    inner += dxr[:-1] * slope[1:]
+    inner *= 3
     # not-a-knot at both ends
     banded[1, 0] = dx[1]
     banded[0, 1] = x[2] - x[0]
@@ -322,10 +328,14 @@ def cubic_spline(x: np.ndarray, y: np.ndarray) -> PPoly:
     d = x[-1] - x[-3]
     rhs[-1] = (dxr[-1] ** 2 * slope[-2] + (2 * d + dxr[-1]) * dxr[-2] * slope[-1]) / d
     s = solve_banded((1, 1), banded, rhs, overwrite_ab=True, overwrite_b=True, check_finite=False)
-    t = (s[:-1] + s[1:] - 2 * slope) / dxr
     c = np.empty((4, n - 1, y.shape[1]))
+    t = np.add(s[:-1], s[1:], out=c[1])  # c[1] is written last: ``t`` lives there first
+    t -= 2 * slope
+    t /= dxr
     np.divide(t, dxr, out=c[0])
-    c[1] = (slope - s[:-1]) / dxr - t
+    np.subtract(slope, s[:-1], out=slope)  # slope is not needed after this
+    slope /= dxr
+    np.subtract(slope, t, out=c[1])
     c[2] = s[:-1]
     c[3] = y[:-1]
     return PPoly.construct_fast(c, x)

@@ -323,6 +323,7 @@ def _integrate_block(
     pos = np.zeros((n_windows, 3, 7))
     vel = np.zeros((n_windows, 3, 7))
     inc = np.empty((n_windows, 3, 7))
+    step_vel, step_inc = np.empty((n_windows, 3, 7)), np.empty((n_windows, 3, 7))
     # Rotated specific force R f and its derivatives: d/db_a = -R and
     # d/db_g = -R [f]x J_gamma = -[R f]x R J_gamma.
     a_rot = np.einsum("kij,kj->ki", R, force[0])
@@ -346,8 +347,14 @@ def _integrate_block(
             np.multiply(-0.5, R + R1, out=inc[..., 1:4])
             np.multiply(0.5, da_dbg + da_dbg_next, out=inc[..., 4:])
             a_rot, da_dbg = a_next, da_dbg_next
-        pos += vel * h + inc * (0.5 * h * h)
-        vel += inc * h
+        # pos += vel * h + inc * (0.5 * h * h); vel += inc * h: the same operations in the
+        # same order, into two buffers instead of four temporaries.
+        np.multiply(vel, h, out=step_vel)
+        np.multiply(inc, 0.5 * h * h, out=step_inc)
+        step_vel += step_inc
+        pos += step_vel
+        np.multiply(inc, h, out=step_inc)
+        vel += step_inc
         R, J_gamma = R1, J1
     return {
         "alpha": pos[..., 0],

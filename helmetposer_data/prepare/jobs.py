@@ -170,9 +170,19 @@ def _one_blas_thread() -> None:
 
 
 def _import_pipeline() -> None:
-    """Import the heavy modules once in the parent, so forked workers share them."""
+    """Import the heavy modules once in the parent, so forked workers share them.
+
+    ``helmetposer_data.groundtruth`` loads its stages lazily, so the stages themselves are
+    imported here (with them scipy.signal, about 1 s of a worker's start-up); the parent
+    imports them anyway when it plans, so this moves the cost out of every worker.
+    """
     import helmetposer_data.bag
-    import helmetposer_data.groundtruth  # noqa: F401
+    import helmetposer_data.cache.build
+    import helmetposer_data.groundtruth._model
+    import helmetposer_data.groundtruth.pipeline
+    import helmetposer_data.prepare.helmet
+    import rosbags.serde
+    import rosbags.typesys  # noqa: F401
 
 
 def run_parallel(
@@ -181,10 +191,14 @@ def run_parallel(
     workers: int,
     progress: bool,
     desc: str = "prepare",
+    cost: Callable[[_T], float] | None = None,
 ) -> list[_R]:
     """``function`` over ``items`` in ``workers`` processes (1: in this one); input order.
 
     ``function`` must be a module-level function (it is sent to the workers by name).
+    ``cost``: an estimate of each item's time; the workers take the costliest first (the
+    longest jobs first, so no worker is left with a long one at the end). The results are
+    in input order either way.
     """
     from tqdm import tqdm
 
@@ -200,7 +214,7 @@ def run_parallel(
             with ProcessPoolExecutor(
                 max_workers=min(workers, len(items)), initializer=_one_blas_thread
             ) as pool:
-                futures = {pool.submit(function, item): i for i, item in enumerate(items)}
+                futures = {pool.submit(function, items[i]): i for i in _order(items, cost)}
                 for future in as_completed(futures):
                     results[futures[future]] = future.result()
                     bar.update()
@@ -209,9 +223,34 @@ def run_parallel(
     return [results[i] for i in range(len(items))]
 
 
+def _order(items: Sequence[_T], cost: Callable[[_T], float] | None) -> list[int]:
+    """Indices of ``items``, costliest first (ties and no ``cost``: input order)."""
+    if cost is None:
+        return list(range(len(items)))
+    costs = [cost(item) for item in items]
+    return sorted(range(len(items)), key=lambda i: -costs[i])
+
+
+def bag_size(path: Path) -> float:
+    """Bytes of a bag file or ROS2 bag folder (0 when absent): the cost of preparing it."""
+    try:
+        if path.is_dir():
+            return float(sum(p.stat().st_size for p in path.rglob("*") if p.is_file()))
+        return float(path.stat().st_size)
+    except OSError:
+        return 0.0
+
+
+def _job_cost(job: Job) -> float:
+    return bag_size(job.bag)
+
+
 def run_jobs(jobs: Sequence[Job], workers: int, progress: bool) -> list[PrepareResult]:
-    """Run jobs in ``workers`` processes (1: in this one) with a tqdm bar; input order."""
-    return run_parallel(run_job, jobs, workers, progress)
+    """Run jobs in ``workers`` processes (1: in this one) with a tqdm bar; input order.
+
+    The largest bags go first (:func:`run_parallel`'s ``cost``).
+    """
+    return run_parallel(run_job, jobs, workers, progress, cost=_job_cost)
 
 
 def stale_reason_of(job: Job) -> str | None:

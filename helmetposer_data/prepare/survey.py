@@ -333,6 +333,13 @@ def _survey_task(
     return survey_bag(*task)
 
 
+def _survey_cost(task: tuple[DatasetRoot, str, GroundTruthConfig, Job | None]) -> float:
+    """The bag's size: the survey (and build) of a bag takes time in proportion to it."""
+    from helmetposer_data.prepare.jobs import bag_size
+
+    return bag_size(task[0].raw(task[1]))
+
+
 def survey_root(
     root: DatasetRoot,
     settings: GroundTruthConfig,
@@ -364,7 +371,7 @@ def survey_root(
     build = build or {}
     tasks = [(root, seq, settings, build.get(seq)) for seq in missing]
     desc = "prepare" if any(task[3] is not None for task in tasks) else "survey"
-    done = run_parallel(_survey_task, tasks, workers, progress, desc)
+    done = run_parallel(_survey_task, tasks, workers, progress, desc, cost=_survey_cost)
     built: dict[str, PrepareResult] = {}
     for seq, (survey, result) in zip(missing, done, strict=True):
         out[seq] = survey
