@@ -176,13 +176,14 @@ def _import_pipeline() -> None:
     imported here (with them scipy.signal, about 1 s of a worker's start-up); the parent
     imports them anyway when it plans, so this moves the cost out of every worker.
     """
+    import rosbags.serde
+    import rosbags.typesys  # noqa: F401
+
     import helmetposer_data.bag
     import helmetposer_data.cache.build
     import helmetposer_data.groundtruth._model
     import helmetposer_data.groundtruth.pipeline
-    import helmetposer_data.prepare.helmet
-    import rosbags.serde
-    import rosbags.typesys  # noqa: F401
+    import helmetposer_data.prepare.helmet  # noqa: F401
 
 
 def run_parallel(
