@@ -133,8 +133,16 @@ def exp_and_right_jacobian(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     kk = k @ k
     b = b[..., None, None]
     eye = np.eye(3)
-    R = np.asarray(eye + a[..., None, None] * k + b * kk)
-    Jr = np.asarray(eye - b * k + c[..., None, None] * kk)
+    # R = eye + a k + b kk and Jr = eye - b k + c kk, the same operations in the same order
+    # (an addition with the identity commutes exactly) into two buffers and one scratch.
+    R = np.multiply(a[..., None, None], k)
+    R += eye
+    scratch = np.multiply(b, kk)
+    R += scratch
+    Jr = np.multiply(b, k)
+    np.subtract(eye, Jr, out=Jr)
+    np.multiply(c[..., None, None], kk, out=scratch)
+    Jr += scratch
     return R, Jr
 
 

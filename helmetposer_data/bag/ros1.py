@@ -2,12 +2,14 @@
 
 Index records are read with ``np.frombuffer``, each chunk is decompressed once (none, bz2
 or lz4), chunks without a wanted topic are skipped, and message records are located with
-vectorized offset arithmetic; chunks may come in any order.
+vectorized offset arithmetic; chunks may come in any order. Uncompressed chunks are read in
+place from a memory map of the file (no copy into a buffer, none to join chunks).
 """
 
 from __future__ import annotations
 
 import bz2
+import mmap
 import os
 import struct
 from collections.abc import Iterator, Sequence
@@ -72,6 +74,8 @@ class _RawChunk:
     size: int
     what: str
     entries: dict[int, np.ndarray]
+    data_at: int = -1  # where the data lies in the file's map (uncompressed, mapped), else -1
+    stored: int = 0  # its length there
 
 
 def _normalize_msgtype(name: str) -> str:
@@ -94,6 +98,8 @@ class Ros1Bag(Bag):
         super().__init__(path)
         self.file: BinaryIO = path.open("rb")
         self.size = path.stat().st_size
+        self._map: np.ndarray | None = None
+        self._map_tried = False
         try:
             self.connections, self.chunk_infos = self._read_index()
         except BaseException:
@@ -117,8 +123,20 @@ class Ros1Bag(Bag):
         }
 
     def close(self) -> None:
-        """Close the file."""
+        """Close the file (a memory map lives on while decoded arrays still use it)."""
+        self._map = None
         self.file.close()
+
+    def _whole(self) -> np.ndarray | None:
+        """The file as a read-only uint8 array over a memory map (None: it cannot be mapped)."""
+        if not self._map_tried:
+            self._map_tried = True
+            try:
+                mapped = mmap.mmap(self.file.fileno(), 0, access=mmap.ACCESS_READ)
+            except (OSError, ValueError):  # an empty file, a file system without mmap
+                return None
+            self._map = np.frombuffer(mapped, dtype=np.uint8)
+        return self._map
 
     # ---- low-level records -------------------------------------------------------------
 
@@ -266,7 +284,16 @@ class Ros1Bag(Bag):
         self._expect_op(header, _OP_CHUNK, what)
         compression = header.get("compression", b"").decode("ascii", "replace")
         size = self._field(header, "size", "<I", what)
-        raw = self._read_exact(self._read_u32(what), what)
+        stored = self._read_u32(what)
+        whole = self._whole() if compression == "none" else None
+        data_at = -1
+        if whole is None:
+            raw = self._read_exact(stored, what)
+        else:  # read in place from the map
+            data_at, raw = self.file.tell(), b""
+            if data_at + stored > min(self.size, whole.shape[0]):
+                raise self._truncated(what)
+            self.file.seek(stored, os.SEEK_CUR)
         entries: dict[int, np.ndarray] = {}
         for _ in info.counts:
             idx_what = f"the index data after {what}"
@@ -281,11 +308,19 @@ class Ros1Bag(Bag):
                 entries[conn] = np.frombuffer(self._read_exact(data_len, idx_what), _INDEX_ENTRY)
             else:
                 self.file.seek(data_len, os.SEEK_CUR)
-        return _RawChunk(info, raw, compression, size, what, entries)
+        return _RawChunk(info, raw, compression, size, what, entries, data_at, stored)
 
     def _decompress(self, chunk: _RawChunk) -> np.ndarray:
         """The chunk's records as a uint8 array."""
         compression, what = chunk.compression, chunk.what
+        if chunk.data_at >= 0:
+            assert self._map is not None  # the chunk was read from it
+            view = self._map[chunk.data_at : chunk.data_at + chunk.stored]
+            if view.shape[0] != chunk.size:
+                raise self._corrupt(
+                    what, f"{view.shape[0]} bytes after decompression, header says {chunk.size}"
+                )
+            return view
         try:
             if compression == "none":
                 data = chunk.raw
@@ -378,7 +413,7 @@ class Ros1Bag(Bag):
         conn_topic = {conn.id: topic for topic in topics for conn in self._topic_connections[topic]}
         wanted = set(conn_topic)
         seq_base = dict.fromkeys(wanted, 0)
-        pending: list[tuple[np.ndarray, dict[str, Batch]]] = []
+        pending: list[tuple[np.ndarray, dict[str, Batch], int]] = []
         pending_bytes = 0
         for info in self.chunk_infos:
             if wanted.isdisjoint(info.counts):
@@ -390,13 +425,13 @@ class Ros1Bag(Bag):
                 parts = [(c, e) for c, e in chunk.entries.items() if conn_topic[c] == topic]
                 if parts:
                     batches[topic] = self._chunk_batch(buf, parts, seq_base, chunk.info)
-            pending.append((buf, batches))
+            pending.append((buf, batches, chunk.data_at))
             pending_bytes += len(buf)
             # Decoding several chunks at once keeps the per-call numpy overhead small.
             if pending_bytes >= _BATCH_BYTES:
-                yield from _merge_batches(pending, topics)
+                yield from _merge_batches(pending, topics, self._map)
                 pending, pending_bytes = [], 0
-        yield from _merge_batches(pending, topics)
+        yield from _merge_batches(pending, topics, self._map)
 
     def _chunk_batch(
         self,
@@ -422,20 +457,29 @@ class Ros1Bag(Bag):
 
 
 def _merge_batches(
-    pending: Sequence[tuple[np.ndarray, dict[str, Batch]]], topics: Sequence[str]
+    pending: Sequence[tuple[np.ndarray, dict[str, Batch], int]],
+    topics: Sequence[str],
+    whole: np.ndarray | None = None,
 ) -> Iterator[tuple[str, Batch]]:
-    """Join the chunk buffers of ``pending`` and yield one batch per topic over them."""
+    """Join the chunk buffers of ``pending`` and yield one batch per topic over them.
+
+    Each pending chunk is (its buffer, its batches, where the buffer lies in ``whole``, the
+    file's map, or -1). Chunks that all lie in the map need no join: the batches index the
+    map itself, each shifted by its chunk's place in the file.
+    """
     if not pending:
         return
     if len(pending) == 1:
         buf, shifts = pending[0][0], [0]
+    elif whole is not None and all(at >= 0 for _, _, at in pending):
+        buf, shifts = whole, [at for _, _, at in pending]
     else:
-        buf = np.concatenate([chunk for chunk, _ in pending])
-        shifts = np.cumsum([0] + [len(chunk) for chunk, _ in pending[:-1]]).tolist()
+        buf = np.concatenate([chunk for chunk, _, _ in pending])
+        shifts = np.cumsum([0] + [len(chunk) for chunk, _, _ in pending[:-1]]).tolist()
     for topic in topics:
         parts = [
             (shift, batches[topic])
-            for shift, (_, batches) in zip(shifts, pending, strict=True)
+            for shift, (_, batches, _) in zip(shifts, pending, strict=True)
             if topic in batches
         ]
         if not parts:
