@@ -12,7 +12,8 @@ tree has it), best of ``--repeat``, mean over the sequences.
 
 Prepare (``--prepare``): ``prepare_root`` of every raw bag of ``ROOT`` (first preparation:
 the slot's surveys deleted, ``force=True``, ``--workers`` processes) into ``ROOT/old`` and
-``ROOT/new`` (the raw bags hard-linked), alternately; then ``compare_prepared.py`` of the two.
+``ROOT/new`` (the raw bags hard-linked), alternately, wall time and the CPU time (user + sys)
+of the process and its workers; then ``compare_prepared.py`` of the two.
 
 Usage:
     python benchmarks/bench_side_by_side.py /tmp/old --root /tmp/bench30 [--rounds 3]
@@ -57,18 +58,23 @@ print(json.dumps({"seconds": sum(best) / len(best), "load": os.getloadavg()[0]})
 """
 
 _PREPARE_CHILD = r"""
-import json, os, shutil, sys, time
+import json, os, resource, shutil, sys, time
 from helmetposer_data.config import GroundTruthConfig
 from helmetposer_data.layout import DatasetRoot
 from helmetposer_data.prepare import prepare_root
 root, workers = DatasetRoot(sys.argv[1]), int(sys.argv[2])
 ids = sorted(p.stem for p in root.raw_dir.glob("*.bag"))
 shutil.rmtree(root.survey(ids[0], GroundTruthConfig()).parent, ignore_errors=True)
-started = time.perf_counter()
+def cpu():
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+started, cpu0 = time.perf_counter(), cpu()
 results = prepare_root(root.path, ids, workers=workers, force=True, progress=False)
-seconds = time.perf_counter() - started
+seconds, cpu_s = time.perf_counter() - started, cpu() - cpu0
 failed = [r.sequence_id for r in results if r.error]
-print(json.dumps({"seconds": seconds, "load": os.getloadavg()[0], "n": len(ids), "failed": failed}))
+load = os.getloadavg()[0]
+print(json.dumps({"seconds": seconds, "cpu": cpu_s, "load": load, "n": len(ids), "failed": failed}))
 """
 
 
@@ -122,10 +128,16 @@ def main() -> int:
         ratio = got["old"]["seconds"] / got["new"]["seconds"]
         ratios.append(ratio)
         what = "prepare" if args.prepare else "ground truth per sequence (both IMUs)"
+        cpu = ""
+        if "cpu" in got["old"]:  # prepare: the CPU time of the process and its workers
+            cpu = (
+                f"; CPU old {got['old']['cpu']:.1f} s, new {got['new']['cpu']:.1f} s: "
+                f"{got['old']['cpu'] / got['new']['cpu']:.2f}x"
+            )
         print(
             f"round {round_ + 1}: {what}: old {got['old']['seconds']:.3f} s (load "
             f"{got['old']['load']:.1f}), new {got['new']['seconds']:.3f} s (load "
-            f"{got['new']['load']:.1f}): {ratio:.2f}x"
+            f"{got['new']['load']:.1f}): {ratio:.2f}x{cpu}"
         )
     print(
         f"ratio old/new: min {min(ratios):.2f}x, max {max(ratios):.2f}x over {len(ratios)} rounds"

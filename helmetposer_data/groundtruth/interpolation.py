@@ -418,6 +418,7 @@ class _Segment:
     t1: float
     position: PPoly  # columns: p (3)
     rotation: PPoly  # columns: q_wxyz (4)
+    pose: PPoly  # both, columns p and q_wxyz (the same knots): one search per evaluation
 
 
 class ViconSpline:
@@ -508,10 +509,11 @@ class ViconSpline:
         index = self._segment_index(t_query)
         for segment, sel in self._selections(index):
             t_sel = t_query[sel]
-            for cols, spline in ((slice(0, 3), segment.position), (slice(3, 7), segment.rotation)):
-                value[sel, cols] = spline(t_sel)
-                first[sel, cols] = spline(t_sel, 1)
-                second[sel, cols] = spline(t_sel, 2)
+            # ``pose`` holds both splines' coefficients side by side: each column is
+            # evaluated as by its own spline (the same numbers), the knots searched once.
+            value[sel] = segment.pose(t_sel)
+            first[sel] = segment.pose(t_sel, 1)
+            second[sel] = segment.pose(t_sel, 2)
         return _track_from_spline(t_query, value, first, second, index >= 0, self.gaps)
 
     def body_rate(self, t_query: np.ndarray) -> np.ndarray:
@@ -748,12 +750,15 @@ def _fit_segment(
     columns = [cutoffs[0]] * 3 + [cutoffs[1]] * 4
     grid, values = lowpass(t, np.concatenate([p, q], axis=1), columns)
     # Two splines (each column's spline is the same as in one 7-column fit): the rates need
-    # only the rotation's.
+    # only the rotation's; the pose evaluation takes both at once (their coefficients joined).
+    position, rotation = cubic_spline(grid, values[:, :3]), cubic_spline(grid, values[:, 3:])
+    joined = np.concatenate([position.c, rotation.c], axis=2)
     return _Segment(
         float(t[0]),
         float(t[-1]),
-        cubic_spline(grid, values[:, :3]),
-        cubic_spline(grid, values[:, 3:]),
+        position,
+        rotation,
+        PPoly.construct_fast(joined, position.x, position.extrapolate),
     )
 
 
