@@ -10,6 +10,9 @@ per recording what prepare computes, both IMUs: ``SurveyedRecording(imu, vicon,
 config).ground_truth()`` (with ``vicon_front=groundtruth.vicon_front(vicon, config)`` where the
 tree has it), best of ``--repeat``, mean over the sequences.
 
+Bag read (``--read``): prepare's ``read_sequence`` of each ``--sequences`` bag (both IMUs
+and the Vicon), best of ``--repeat`` after a warm-up read, mean over the bags.
+
 Prepare (``--prepare``): ``prepare_root`` of every raw bag of ``ROOT`` (first preparation:
 the slot's surveys deleted, ``force=True``, ``--workers`` processes) into ``ROOT/old`` and
 ``ROOT/new`` (the raw bags hard-linked), alternately, wall time and the CPU time (user + sys)
@@ -18,6 +21,7 @@ of the process and its workers; then ``compare_prepared.py`` of the two.
 Usage:
     python benchmarks/bench_side_by_side.py /tmp/old --root /tmp/bench30 [--rounds 3]
     python benchmarks/bench_side_by_side.py /tmp/old --root /tmp/bench30 --prepare --rounds 2
+    python benchmarks/bench_side_by_side.py /tmp/old --root /tmp/bench30 --read --repeat 5
 
 ``ROOT/raw`` must hold the bags (``python benchmarks/bench_dataset.py --root ROOT`` or
 ``python -m helmetposer_data.synthetic`` makes them).
@@ -52,6 +56,23 @@ for bag in bags:
             kwargs["vicon_front"] = shared_of(recorded.vicon, config)
         for imu in recorded.imus.values():
             gt.SurveyedRecording(imu, recorded.vicon, config, **kwargs).ground_truth()
+        times.append(time.perf_counter() - started)
+    best.append(min(times))
+print(json.dumps({"seconds": sum(best) / len(best), "load": os.getloadavg()[0]}))
+"""
+
+_READ_CHILD = r"""
+import json, os, sys, time
+from pathlib import Path
+from helmetposer_data.prepare.survey import _read
+bags, repeat = [Path(b) for b in sys.argv[1].split(",")], int(sys.argv[2])
+best = []
+for bag in bags:
+    _read(bag)  # the page cache and the imports warm
+    times = []
+    for _ in range(repeat):
+        started = time.perf_counter()
+        _read(bag)
         times.append(time.perf_counter() - started)
     best.append(min(times))
 print(json.dumps({"seconds": sum(best) / len(best), "load": os.getloadavg()[0]}))
@@ -110,6 +131,7 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="best of N per bag")
     parser.add_argument("--rounds", type=int, default=3, help="old/new alternations")
     parser.add_argument("--prepare", action="store_true", help="time prepare_root instead")
+    parser.add_argument("--read", action="store_true", help="time the bag read instead")
     parser.add_argument("--workers", type=int, default=2, help="prepare processes")
     args = parser.parse_args()
     trees = {"old": args.old.resolve(), "new": HERE}
@@ -124,10 +146,12 @@ def main() -> int:
                 bags = ",".join(
                     str(args.root / "raw" / f"{s}.bag") for s in args.sequences.split(",")
                 )
-                got[name] = _run(tree, _GT_CHILD, bags, str(args.repeat))
+                child = _READ_CHILD if args.read else _GT_CHILD
+                got[name] = _run(tree, child, bags, str(args.repeat))
         ratio = got["old"]["seconds"] / got["new"]["seconds"]
         ratios.append(ratio)
         what = "prepare" if args.prepare else "ground truth per sequence (both IMUs)"
+        what = "bag read per sequence" if args.read and not args.prepare else what
         cpu = ""
         if "cpu" in got["old"]:  # prepare: the CPU time of the process and its workers
             cpu = (
