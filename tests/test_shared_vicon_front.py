@@ -32,7 +32,7 @@ from helmetposer_data.groundtruth import (
 )
 from helmetposer_data.layout import DatasetRoot
 
-CONFIGS = [GroundTruthConfig(), GroundTruthConfig(intrinsics="estimate", label_kind="corrected")]
+CONFIGS = [GroundTruthConfig(), GroundTruthConfig(intrinsics="estimate", corrected_labels=True)]
 
 
 @pytest.fixture(scope="module")
