@@ -10,13 +10,18 @@ per recording what prepare computes, both IMUs: ``SurveyedRecording(imu, vicon,
 config).ground_truth()`` (with ``vicon_front=groundtruth.vicon_front(vicon, config)`` where the
 tree has it), best of ``--repeat``, mean over the sequences.
 
+Bag read (``--read``): prepare's ``read_sequence`` of each ``--sequences`` bag (both IMUs
+and the Vicon), best of ``--repeat`` after a warm-up read, mean over the bags.
+
 Prepare (``--prepare``): ``prepare_root`` of every raw bag of ``ROOT`` (first preparation:
 the slot's surveys deleted, ``force=True``, ``--workers`` processes) into ``ROOT/old`` and
-``ROOT/new`` (the raw bags hard-linked), alternately; then ``compare_prepared.py`` of the two.
+``ROOT/new`` (the raw bags hard-linked), alternately, wall time and the CPU time (user + sys)
+of the process and its workers; then ``compare_prepared.py`` of the two.
 
 Usage:
     python benchmarks/bench_side_by_side.py /tmp/old --root /tmp/bench30 [--rounds 3]
     python benchmarks/bench_side_by_side.py /tmp/old --root /tmp/bench30 --prepare --rounds 2
+    python benchmarks/bench_side_by_side.py /tmp/old --root /tmp/bench30 --read --repeat 5
 
 ``ROOT/raw`` must hold the bags (``python benchmarks/bench_dataset.py --root ROOT`` or
 ``python -m helmetposer_data.synthetic`` makes them).
@@ -56,19 +61,41 @@ for bag in bags:
 print(json.dumps({"seconds": sum(best) / len(best), "load": os.getloadavg()[0]}))
 """
 
+_READ_CHILD = r"""
+import json, os, sys, time
+from pathlib import Path
+from helmetposer_data.prepare.survey import _read
+bags, repeat = [Path(b) for b in sys.argv[1].split(",")], int(sys.argv[2])
+best = []
+for bag in bags:
+    _read(bag)  # the page cache and the imports warm
+    times = []
+    for _ in range(repeat):
+        started = time.perf_counter()
+        _read(bag)
+        times.append(time.perf_counter() - started)
+    best.append(min(times))
+print(json.dumps({"seconds": sum(best) / len(best), "load": os.getloadavg()[0]}))
+"""
+
 _PREPARE_CHILD = r"""
-import json, os, shutil, sys, time
+import json, os, resource, shutil, sys, time
 from helmetposer_data.config import GroundTruthConfig
 from helmetposer_data.layout import DatasetRoot
 from helmetposer_data.prepare import prepare_root
 root, workers = DatasetRoot(sys.argv[1]), int(sys.argv[2])
 ids = sorted(p.stem for p in root.raw_dir.glob("*.bag"))
 shutil.rmtree(root.survey(ids[0], GroundTruthConfig()).parent, ignore_errors=True)
-started = time.perf_counter()
+def cpu():
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+started, cpu0 = time.perf_counter(), cpu()
 results = prepare_root(root.path, ids, workers=workers, force=True, progress=False)
-seconds = time.perf_counter() - started
+seconds, cpu_s = time.perf_counter() - started, cpu() - cpu0
 failed = [r.sequence_id for r in results if r.error]
-print(json.dumps({"seconds": seconds, "load": os.getloadavg()[0], "n": len(ids), "failed": failed}))
+load = os.getloadavg()[0]
+print(json.dumps({"seconds": seconds, "cpu": cpu_s, "load": load, "n": len(ids), "failed": failed}))
 """
 
 
@@ -104,6 +131,7 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="best of N per bag")
     parser.add_argument("--rounds", type=int, default=3, help="old/new alternations")
     parser.add_argument("--prepare", action="store_true", help="time prepare_root instead")
+    parser.add_argument("--read", action="store_true", help="time the bag read instead")
     parser.add_argument("--workers", type=int, default=2, help="prepare processes")
     args = parser.parse_args()
     trees = {"old": args.old.resolve(), "new": HERE}
@@ -118,14 +146,22 @@ def main() -> int:
                 bags = ",".join(
                     str(args.root / "raw" / f"{s}.bag") for s in args.sequences.split(",")
                 )
-                got[name] = _run(tree, _GT_CHILD, bags, str(args.repeat))
+                child = _READ_CHILD if args.read else _GT_CHILD
+                got[name] = _run(tree, child, bags, str(args.repeat))
         ratio = got["old"]["seconds"] / got["new"]["seconds"]
         ratios.append(ratio)
         what = "prepare" if args.prepare else "ground truth per sequence (both IMUs)"
+        what = "bag read per sequence" if args.read and not args.prepare else what
+        cpu = ""
+        if "cpu" in got["old"]:  # prepare: the CPU time of the process and its workers
+            cpu = (
+                f"; CPU old {got['old']['cpu']:.1f} s, new {got['new']['cpu']:.1f} s: "
+                f"{got['old']['cpu'] / got['new']['cpu']:.2f}x"
+            )
         print(
             f"round {round_ + 1}: {what}: old {got['old']['seconds']:.3f} s (load "
             f"{got['old']['load']:.1f}), new {got['new']['seconds']:.3f} s (load "
-            f"{got['new']['load']:.1f}): {ratio:.2f}x"
+            f"{got['new']['load']:.1f}): {ratio:.2f}x{cpu}"
         )
     print(
         f"ratio old/new: min {min(ratios):.2f}x, max {max(ratios):.2f}x over {len(ratios)} rounds"

@@ -305,13 +305,19 @@ def cubic_spline(x: np.ndarray, y: np.ndarray) -> PPoly:
             "a cubic spline needs strictly increasing finite knots and finite values"
         )
     dxr = dx[:, None]
-    slope = np.diff(y, axis=0) / dxr
+    # The element-wise operations below are scipy's, in its order, written into buffers
+    # (``out=``) instead of fresh temporaries: the same numbers, fewer large allocations.
+    slope = np.diff(y, axis=0).astype(np.float64, copy=False)
+    np.divide(slope, dxr, out=slope)
     banded = np.zeros((3, n))
     rhs = np.empty(y.shape)
     banded[1, 1:-1] = 2 * (dx[:-1] + dx[1:])
     banded[0, 2:] = dx[:-1]
     banded[-1, :-2] = dx[1:]
-    rhs[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
+    inner = rhs[1:-1]
+    np.multiply(dxr[1:], slope[:-1], out=inner)
+    inner += dxr[:-1] * slope[1:]
+    inner *= 3
     # not-a-knot at both ends
     banded[1, 0] = dx[1]
     banded[0, 1] = x[2] - x[0]
@@ -322,10 +328,14 @@ def cubic_spline(x: np.ndarray, y: np.ndarray) -> PPoly:
     d = x[-1] - x[-3]
     rhs[-1] = (dxr[-1] ** 2 * slope[-2] + (2 * d + dxr[-1]) * dxr[-2] * slope[-1]) / d
     s = solve_banded((1, 1), banded, rhs, overwrite_ab=True, overwrite_b=True, check_finite=False)
-    t = (s[:-1] + s[1:] - 2 * slope) / dxr
     c = np.empty((4, n - 1, y.shape[1]))
+    t = np.add(s[:-1], s[1:], out=c[1])  # c[1] is written last: ``t`` lives there first
+    t -= 2 * slope
+    t /= dxr
     np.divide(t, dxr, out=c[0])
-    c[1] = (slope - s[:-1]) / dxr - t
+    np.subtract(slope, s[:-1], out=slope)  # slope is not needed after this
+    slope /= dxr
+    np.subtract(slope, t, out=c[1])
     c[2] = s[:-1]
     c[3] = y[:-1]
     return PPoly.construct_fast(c, x)
@@ -408,6 +418,7 @@ class _Segment:
     t1: float
     position: PPoly  # columns: p (3)
     rotation: PPoly  # columns: q_wxyz (4)
+    pose: PPoly  # both, columns p and q_wxyz (the same knots): one search per evaluation
 
 
 class ViconSpline:
@@ -498,10 +509,11 @@ class ViconSpline:
         index = self._segment_index(t_query)
         for segment, sel in self._selections(index):
             t_sel = t_query[sel]
-            for cols, spline in ((slice(0, 3), segment.position), (slice(3, 7), segment.rotation)):
-                value[sel, cols] = spline(t_sel)
-                first[sel, cols] = spline(t_sel, 1)
-                second[sel, cols] = spline(t_sel, 2)
+            # ``pose`` holds both splines' coefficients side by side: each column is
+            # evaluated as by its own spline (the same numbers), the knots searched once.
+            value[sel] = segment.pose(t_sel)
+            first[sel] = segment.pose(t_sel, 1)
+            second[sel] = segment.pose(t_sel, 2)
         return _track_from_spline(t_query, value, first, second, index >= 0, self.gaps)
 
     def body_rate(self, t_query: np.ndarray) -> np.ndarray:
@@ -738,12 +750,15 @@ def _fit_segment(
     columns = [cutoffs[0]] * 3 + [cutoffs[1]] * 4
     grid, values = lowpass(t, np.concatenate([p, q], axis=1), columns)
     # Two splines (each column's spline is the same as in one 7-column fit): the rates need
-    # only the rotation's.
+    # only the rotation's; the pose evaluation takes both at once (their coefficients joined).
+    position, rotation = cubic_spline(grid, values[:, :3]), cubic_spline(grid, values[:, 3:])
+    joined = np.concatenate([position.c, rotation.c], axis=2)
     return _Segment(
         float(t[0]),
         float(t[-1]),
-        cubic_spline(grid, values[:, :3]),
-        cubic_spline(grid, values[:, 3:]),
+        position,
+        rotation,
+        PPoly.construct_fast(joined, position.x, position.extrapolate),
     )
 
 
