@@ -11,13 +11,16 @@ the defaults. The ground-truth options (``--settings``, ``--gravity``, ``--windo
 from __future__ import annotations
 
 import argparse
-import warnings
 from dataclasses import replace
 
 from baselines.config import ANCHORS, FEEDS, HEADS, Feed, RunConfig
 from helmetposer_data.config import DEPRECATED_LABELS, FRAMES, INPUT_WINDOWS, LABELS
 from helmetposer_data.errors import HelmetPoserError
-from helmetposer_data.options import add_groundtruth_options, groundtruth_from_options
+from helmetposer_data.options import (
+    add_groundtruth_options,
+    groundtruth_from_options,
+    warn_renamed_option,
+)
 
 __all__ = [
     "USER_ERRORS",
@@ -53,12 +56,7 @@ def parse_feeds(text: str) -> tuple[Feed, ...]:
 def _label_option(text: str) -> str:
     """``--label``: a label of :data:`~helmetposer_data.config.LABELS`; old values warn."""
     if text in DEPRECATED_LABELS:
-        warnings.warn(
-            f"--label {text} is now --label {DEPRECATED_LABELS[text]}; the old spelling goes in "
-            "the next release",
-            DeprecationWarning,
-            stacklevel=2,
-        )
+        warn_renamed_option(f"--label {text}", f"--label {DEPRECATED_LABELS[text]}")
         return DEPRECATED_LABELS[text]
     return text
 
@@ -111,11 +109,8 @@ def sample_changes(args: argparse.Namespace) -> dict[str, object]:
     keys = ("input_samples", "input_window", "frame", "label")
     changes = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
     if getattr(args, "window_samples", None) is not None:
-        warnings.warn(
-            "--window is now --input-samples (the samples of each pre-integration window fed "
-            "per step); --window goes in the next release",
-            DeprecationWarning,
-            stacklevel=2,
+        warn_renamed_option(
+            "--window", "--input-samples (the samples of each pre-integration window fed per step)"
         )
         changes.setdefault("input_samples", args.window_samples)
     return changes

@@ -89,21 +89,11 @@ def groundtruth_from_options(
     """
     path = args.settings
     if getattr(args, "gt_config", None) is not None:
-        warnings.warn(
-            "--gt-config is now --settings (the same option in every command); "
-            "--gt-config goes in the next release",
-            DeprecationWarning,
-            stacklevel=2,
-        )
+        warn_renamed_option("--gt-config", "--settings (the same option in every command)")
         path = path or args.gt_config
     if getattr(args, "label_kind", None) is not None:
-        warnings.warn(
-            f"--label-kind {args.label_kind} is now "
-            + ("--corrected-labels" if args.label_kind == "corrected" else "the default")
-            + "; --label-kind goes in the next release",
-            DeprecationWarning,
-            stacklevel=2,
-        )
+        new = "--corrected-labels" if args.label_kind == "corrected" else "the default"
+        warn_renamed_option(f"--label-kind {args.label_kind}", new)
         if getattr(args, "corrected_labels", None) is None:
             args.corrected_labels = args.label_kind == "corrected"
     settings = read_settings_file(path) if path is not None else base or GroundTruthConfig()
@@ -113,3 +103,17 @@ def groundtruth_from_options(
         if getattr(args, dest, None) is not None
     }
     return replace(settings, **changes) if changes else settings
+
+
+def warn_renamed_option(old: str, new: str) -> None:
+    """Warn (DeprecationWarning, at the caller's caller) that a command-line option was renamed.
+
+    Args:
+        old: The spelling used, e.g. ``"--gt-config"`` or ``"--label window"``.
+        new: What to write instead (a reason in brackets where useful).
+    """
+    warnings.warn(
+        f"{old} is now {new}; the old spelling goes in the next release",
+        DeprecationWarning,
+        stacklevel=3,
+    )

@@ -38,6 +38,7 @@ from helmetposer_data.groundtruth.records import ImuLabels
 from helmetposer_data.layout import DatasetRoot
 from helmetposer_data.prepare import prepare_root
 from helmetposer_data.prepare.survey import surveys_of
+from tests.support.same import assert_same
 
 IDS = ("A_w", "B_w", "C_w", "D_w")
 WEAK = "C_w"  # smooth motion: lever-arm standard error above the weak limit (test_prepare_order)
@@ -52,18 +53,6 @@ _TRUTH = (
     "gravity_w",
     "corrected",
 )
-
-
-def _assert_same(a: object, b: object, where: str) -> None:
-    """``a`` and ``b`` equal bit for bit: arrays (NaN where NaN), records field by field."""
-    if dataclasses.is_dataclass(a) and not isinstance(a, type):
-        assert type(a) is type(b), where
-        for f in dataclasses.fields(a):
-            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
-    elif isinstance(a, np.ndarray):
-        np.testing.assert_array_equal(a, np.asarray(b), err_msg=where)
-    else:
-        assert a == b or (a != a and b != b), where  # NaN == NaN here
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +100,7 @@ def test_the_surveyed_recording_gives_the_survey_and_the_labels_bit_for_bit(
         reused = surveyed.ground_truth()
         for result in (given, reused):
             for name in _TRUTH:
-                _assert_same(getattr(result, name), getattr(own, name), name)
+                assert_same(getattr(result, name), getattr(own, name), name)
             assert json.dumps(result.report, sort_keys=True, default=str) == json.dumps(
                 own.report, sort_keys=True, default=str
             )

@@ -13,7 +13,6 @@ shared front does the Vicon fits once, not once per IMU.
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import replace
 
 import numpy as np
@@ -31,6 +30,7 @@ from helmetposer_data.groundtruth import (
     vicon_front,
 )
 from helmetposer_data.layout import DatasetRoot
+from tests.support.same import assert_same
 
 CONFIGS = [GroundTruthConfig(), GroundTruthConfig(intrinsics="estimate", corrected_labels=True)]
 
@@ -42,26 +42,10 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> RecordedSequence:
     return read_sequence(root.raw("A_r"), DEFAULT_IMU_TOPICS, DEFAULT_VICON_TOPIC)
 
 
-def _assert_same(a: object, b: object, where: str) -> None:
-    """Equal bit for bit: arrays (NaN where NaN), records field by field, reports as JSON."""
-    if dataclasses.is_dataclass(a) and not isinstance(a, type):
-        assert type(a) is type(b), where
-        for f in dataclasses.fields(a):
-            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
-    elif isinstance(a, np.ndarray):
-        np.testing.assert_array_equal(a, np.asarray(b), err_msg=where)
-    elif isinstance(a, dict):
-        assert json.dumps(a, sort_keys=True, default=str) == json.dumps(
-            b, sort_keys=True, default=str
-        ), where
-    else:
-        assert a == b or (a != a and b != b), where  # NaN == NaN here
-
-
 def _assert_same_truth(a: GroundTruth, b: GroundTruth) -> None:
     for f in dataclasses.fields(a):
         if f.name != "intrinsics":  # compared through the report (to_dict)
-            _assert_same(getattr(a, f.name), getattr(b, f.name), f.name)
+            assert_same(getattr(a, f.name), getattr(b, f.name), f.name)
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=["paper", "corrected"])
