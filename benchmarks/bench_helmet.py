@@ -43,6 +43,7 @@ from helmetposer_data.groundtruth.intrinsics import SENSORS, RecordingIntrinsics
 from helmetposer_data.layout import DatasetRoot
 from helmetposer_data.prepare import PrepareResult, prepare_root, summarize
 from tests.support.helmet_truth import (
+    effective_additive_bias,
     effective_intrinsics,
     frame_error_deg,
     pooled_truth,
@@ -142,6 +143,7 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
     )
     print("| --- | --- | --- | --- | --- | --- | --- |")
     offsets: dict[str, list[np.ndarray]] = {name: [] for name in IMUS}
+    effective: dict[str, list[np.ndarray]] = {name: [] for name in IMUS}
     for seq in seqs:
         truth = truths[seq]
         for name in IMUS:
@@ -157,6 +159,8 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
             assert c is not None
             offset = np.mean(c.biases.bias_acc[v] - bias[0][v], axis=0)
             offsets[name].append(offset)
+            linear = effective_additive_bias(truth, name, idx, imu.windows)
+            effective[name].append(np.mean(c.biases.bias_acc[v] - linear[v], axis=0))
             print(
                 f"| {seq} | {name} | {_pair(imu.bias_acc, imu.bias_gyro, eff, v)} | "
                 f"{_pair(imu.bias_acc, imu.bias_gyro, bias, v)} | "
@@ -164,17 +168,32 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
                 f"{_pair(c.bias_acc_denoised, c.bias_gyro_denoised, bias, v)} | "
                 f"{_xyz(offset)} |"
             )
+    for what, table in (
+        ("the additive bias", offsets),
+        (
+            "the effective additive bias (the bias of the twin's sensor as a linear model sees "
+            "it: helmet_truth.effective_additive_bias)",
+            effective,
+        ),
+    ):
+        _offset_table(what, table)
+
+
+def _offset_table(what: str, offsets: dict[str, list[np.ndarray]]) -> None:
     print(
-        "\nCorrected accel labels (the device's intrinsics, as prepared) minus the additive "
-        "bias, mean over each recording's valid windows [m/s^2]:\n"
+        "\nCorrected accel labels (the device's intrinsics, as prepared) minus "
+        f"{what}, mean over each recording's valid windows [m/s^2]:\n"
     )
-    print("| IMU | recordings | max abs (x / y / z) | mean (x / y / z) |")
-    print("| --- | ---: | --- | --- |")
+    print(
+        "| IMU | recordings | max abs (x / y / z) | mean (x / y / z) | SE of the mean (x / y / z) |"
+    )
+    print("| --- | ---: | --- | --- | --- |")
     for name, rows in offsets.items():
         table = np.array(rows)
+        se = np.std(table, axis=0, ddof=1) / np.sqrt(len(rows)) if len(rows) > 1 else table * np.nan
         print(
             f"| {name} | {len(rows)} | {_xyz(np.max(np.abs(table), axis=0))} | "
-            f"{_xyz(np.mean(table, axis=0), signed=True)} |"
+            f"{_xyz(np.mean(table, axis=0), signed=True)} | {_xyz(se)} |"
         )
 
 

@@ -193,6 +193,28 @@ def pooled_truth(
     return (weight * framed).sum(axis=0) / np.maximum(weight.sum(axis=0), 1e-300)
 
 
+def effective_additive_bias(
+    truth: Truth, imu: str, idx: np.ndarray, w: Windows, sensor: Sensor = "accel"
+) -> np.ndarray:
+    """(K,3) per window: the additive bias a linear model of the twin's sensor has.
+
+    The twin's clean measurement (``x + error``: bias, ``M(t) x``, warm-up, the accel's
+    ``K_2 f^2``, the gyro's ``G f``) minus ``(I + E) x`` with ``E`` the recording's
+    :func:`linear_effective_intrinsics` (in the twin's mounting frame, the sensor's axes),
+    window means as :func:`window_means`. For a linear sensor it is the additive bias (plus
+    the warm-up's time-varying part); with ``K_2 f^2`` it adds what a linear model cannot
+    take as a scale: ``k_2 f^2 - 2 k_2 g f ~ -k_2 g^2`` on the axis that sees gravity (up
+    to 0.01 m/s^2 on the Livox). That constant is indistinguishable from a bias for any
+    linear model (``meas = M x + b``), so it is the corrected label's truth (issue 14 item
+    3). Computed on the twin's true signals, independently of the estimator.
+    """
+    x_key, error_key, _ = _SIGNALS[sensor]
+    x = np.asarray(truth[f"{imu}/{x_key}"], dtype=np.float64)
+    error = np.asarray(truth[f"{imu}/{error_key}"], dtype=np.float64)
+    E = linear_effective_intrinsics(truth, imu, idx, sensor)
+    return window_means(error - x @ E.T, idx, w)
+
+
 def window_means(values: np.ndarray, idx: np.ndarray, w: Windows) -> np.ndarray:
     """(K,3) interval-midpoint mean of per-sample twin values over the pipeline's windows.
 

@@ -65,8 +65,11 @@ so :func:`correct` uses all of it) and reports the split: :attr:`IntrinsicsEstim
 gyroscope, whose rates calibrate ``R_HI`` (``calibration.calibrate``), ``theta`` is close
 to 0 by construction; for the accelerometer it is the accelerometer-to-gyroscope
 misalignment plus the error of ``R_HI``. Because ``R_HI`` is estimated per recording,
-``theta`` is a property of a recording's calibration, ``S`` of the device: correct a
-recording with :func:`device_correction` (the device's ``S``, the recording's ``theta``).
+``theta`` is a property of a recording's calibration. In the gyro frame (``R_HI`` turned
+by the gyro's ``theta``, the same for every recording of a device) the accelerometer's
+``theta`` is its misalignment to the gyroscope, a device property: :func:`combine_recordings`
+pools in that frame and :func:`device_correction` turns the device's whole E into a
+recording's frame by that recording's gyro ``theta``.
 
 Shared truth parameters (``truth_jacobian``): parameters the truth was built with can be
 solved jointly with E, exactly (the nuisance is eliminated from their columns as from the
@@ -101,7 +104,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from helmetposer_data import so3
 from helmetposer_data.groundtruth.intrinsics._model import (
     DEFAULT_INTEGRATION_ORDER,
     DEFAULT_LOWPASS_HZ,
@@ -126,6 +128,7 @@ from helmetposer_data.groundtruth.intrinsics._recording import (
     DeviceIntrinsics,
     RecordingIntrinsics,
     combine_recordings,
+    device_correction,
     estimate_recording,
 )
 from helmetposer_data.groundtruth.intrinsics._solver import residual_rms, robust_fit, to_intrinsics
@@ -194,24 +197,6 @@ def correct(meas: np.ndarray, E: np.ndarray | IntrinsicsEstimate) -> np.ndarray:
     if not np.isfinite(M).all() or abs(np.linalg.det(M)) < 1e-6:
         raise IntrinsicsError(f"I + E is singular or not finite ({E.tolist()}); check the estimate")
     return np.asarray(np.linalg.solve(M, meas.reshape(-1, 3).T).T.reshape(meas.shape))
-
-
-def device_correction(device: IntrinsicsEstimate, recording: IntrinsicsEstimate) -> np.ndarray:
-    """The E to correct one recording with: the device's symmetric part, its own rotation.
-
-    Args:
-        device: :func:`combine_device` result.
-        recording: That recording's own estimate (its calibration's absorbed rotation).
-
-    Returns:
-        (3,3) ``device.symmetric + [recording.absorbed_rotation_rad]x``.
-    """
-    if device.sensor != recording.sensor:
-        raise IntrinsicsError(
-            f"device estimate is for the {device.sensor}, recording {recording.label!r} for the "
-            f"{recording.sensor}; pass estimates of the same sensor"
-        )
-    return np.asarray(device.symmetric + so3.skew(recording.absorbed_rotation_rad))
 
 
 def estimate_intrinsics(
@@ -351,8 +336,9 @@ def combine_device(
     information weights then extrapolate: on the twin they put a pooled scale factor 0.05 %
     outside the range of the three recordings' values. Element-wise weights keep every
     pooled element a weighted mean of the recordings' values.
-    The antisymmetric part averages the recordings' ``R_HI`` errors: it is a device property
-    only when they share one calibration (see :func:`device_correction`).
+    The antisymmetric part averages the recordings' rotations: it is a device property only
+    when the estimates share one frame (:func:`combine_recordings` turns each recording into
+    its gyro frame first).
 
     Args:
         estimates: Per-recording estimates of the same sensor.

@@ -12,9 +12,22 @@ the rotation, the integrated rate), and solving it jointly made E worse on the t
 (docs/GROUNDTRUTH.md); it stays in the corrected gyro labels.
 
 :func:`combine_recordings` pools one device's recordings (:func:`combine_device` per
-sensor) into a :class:`DeviceIntrinsics`; :meth:`RecordingIntrinsics.correction` gives the
-matrices a recording's measurements are corrected with (the device's symmetric part and
-the recording's own absorbed rotation, :func:`device_correction`).
+sensor) into a :class:`DeviceIntrinsics` in the device's gyro frame (each recording turned
+so that its gyroscope's E is symmetric, :meth:`RecordingIntrinsics.in_gyro_frame`);
+:meth:`RecordingIntrinsics.correction` gives the matrices a recording's measurements are
+corrected with (the device's whole E turned into the recording's frame by its own gyro
+rotation, :func:`device_correction`).
+
+Why the whole E (issue 14 item 3, "corrected labels unbiased"): in the gyro frame the
+accelerometer's antisymmetric part is the accelerometer-to-gyroscope misalignment, a
+property of the device like its symmetric part. Taking it from each recording instead
+(before: the device's symmetric part plus the recording's own absorbed rotation) kept that
+recording's own estimation error in the gravity column (an upright head's accelerometer
+sees gravity on one axis, so that column is the least determined, 0.05-0.2 % per 120 s
+recording): its error times g is the corrected label's offset, and a recording's error
+did not average out over the recordings. Pooled in the gyro frame it has the device's
+standard error; what is left per recording is the gyro frame's own error (the gyro's
+antisymmetric standard error, smaller).
 """
 
 from __future__ import annotations
@@ -25,7 +38,6 @@ from typing import cast
 
 import numpy as np
 
-from helmetposer_data import so3
 from helmetposer_data.groundtruth.intrinsics._model import (
     IntrinsicsError,
     IntrinsicsEstimate,
@@ -88,6 +100,25 @@ class RecordingIntrinsics:
         """The estimate of ``sensor``."""
         return self.gyro if sensor == "gyro" else self.accel
 
+    @property
+    def gyro_rotation_rad(self) -> np.ndarray:
+        """(3,) the gyroscope's absorbed rotation: this frame's offset from the gyro triad's.
+
+        Zero when there is no gyro estimate (the frame is then taken as the gyro's).
+        """
+        if self.gyro is None:
+            return np.zeros(3)
+        return np.asarray(self.gyro.absorbed_rotation_rad)
+
+    def in_gyro_frame(self) -> RecordingIntrinsics:
+        """Both estimates in the frame in which the gyroscope's E is symmetric.
+
+        The frame every recording of a device shares (``R_HI`` turned by the gyro's
+        absorbed rotation, as ``compute_ground_truth`` refines it), so that estimates of
+        several recordings can be pooled element by element.
+        """
+        return self.rotated(-self.gyro_rotation_rad)
+
     def rotated(self, phi: np.ndarray) -> RecordingIntrinsics:
         """Both estimates in the IMU frame turned by ``Exp(phi)`` (``R_HI -> R_HI Exp(phi)``).
 
@@ -104,9 +135,11 @@ class RecordingIntrinsics:
     ) -> tuple[dict[Sensor, np.ndarray], dict[Sensor, str]]:
         """The E to correct each sensor's measurements with, and where it comes from.
 
-        With a device estimate: its symmetric part plus this recording's absorbed rotation
-        (:func:`device_correction`), or the device's whole E when this recording has no
-        estimate of its own; without one: this recording's own E. Held elements are 0
+        With a device estimate (in the device's gyro frame, :func:`combine_recordings`):
+        the device's whole E turned into this recording's frame by its own gyro rotation
+        (:func:`device_correction`; a recording whose calibration was refined with its
+        intrinsics is already in its gyro frame, the turn is then ~0); without one: this
+        recording's own E. Held elements are 0
         (an estimate that holds all, :meth:`IntrinsicsEstimate.all_held`, corrects with
         E = 0); the source names them (``"recording; held at 0: all"``,
         ``"recording; held at 0: xz yz zz"``).
@@ -119,13 +152,11 @@ class RecordingIntrinsics:
         for sensor in ("gyro", "accel"):
             own = self.estimate(sensor)
             pooled = None if device is None else device.estimate(sensor)
-            if pooled is not None and own is not None:
-                matrices[sensor] = pooled.symmetric + so3.skew(own.absorbed_rotation_rad)
-                sources[sensor] = f"device ({pooled.n_recordings} recordings) + own rotation"
-                sources[sensor] += _held_note(pooled)
-            elif pooled is not None:
-                matrices[sensor] = pooled.E.copy()
+            if pooled is not None:
+                matrices[sensor] = device_correction(pooled, self.gyro)
                 sources[sensor] = f"device ({pooled.n_recordings} recordings)"
+                if self.gyro is not None:
+                    sources[sensor] += " in the recording's gyro frame"
                 sources[sensor] += _held_note(pooled)
             elif own is not None:
                 matrices[sensor] = own.E.copy()
@@ -203,6 +234,30 @@ class DeviceIntrinsics:
             "gyro": None if self.gyro is None else self.gyro.to_dict(),
             "accel": None if self.accel is None else self.accel.to_dict(),
         }
+
+
+def device_correction(
+    device: IntrinsicsEstimate, recording_gyro: IntrinsicsEstimate | None
+) -> np.ndarray:
+    """The E to correct one recording with: the device's E turned into the recording's frame.
+
+    Args:
+        device: :func:`combine_recordings`' estimate of a sensor, in the device's gyro frame.
+        recording_gyro: That recording's own gyro estimate in its calibration's frame (its
+            absorbed rotation is the frame's offset from the gyro triad's); None: the frame
+            is taken as the gyro's.
+
+    Returns:
+        (3,3) ``(I + E_device) Exp(theta) - I`` with ``theta`` the recording's gyro rotation
+        (held elements of the device stay 0).
+    """
+    if recording_gyro is not None and recording_gyro.sensor != "gyro":
+        raise IntrinsicsError(
+            f"device_correction needs the recording's gyro estimate, got the "
+            f"{recording_gyro.sensor} of {recording_gyro.label!r}"
+        )
+    theta = np.zeros(3) if recording_gyro is None else recording_gyro.absorbed_rotation_rad
+    return np.asarray(device.rotated(theta).E)
 
 
 def _held_note(est: IntrinsicsEstimate) -> str:
@@ -295,14 +350,18 @@ def combine_recordings(
 ) -> DeviceIntrinsics:
     """Pool one device's per-recording estimates, per sensor (:func:`combine_device`).
 
+    Each recording is first turned into its gyro frame (:meth:`RecordingIntrinsics.in_gyro_frame`),
+    so the result is in the device's gyro frame, where the accelerometer's antisymmetric
+    part (its misalignment to the gyroscope) is a device property too (module docstring).
     Recordings without an estimate of a sensor are left out of that sensor (and out of
     ``recordings`` when they have none); a sensor no recording determined stays None.
     """
     from helmetposer_data.groundtruth.intrinsics import combine_device
 
+    framed = [r.in_gyro_frame() for r in recordings]
     pooled: dict[str, IntrinsicsEstimate | None] = {}
     for sensor in ("gyro", "accel"):
-        found = [e for r in recordings if (e := r.estimate(sensor)) is not None]
+        found = [e for r in framed if (e := r.estimate(sensor)) is not None]
         try:
             pooled[sensor] = combine_device(found, label=label) if found else None
         except IntrinsicsError:
