@@ -39,13 +39,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from helmetposer_data import synthetic
 from helmetposer_data.cache import PreparedImu, open_sequence
 from helmetposer_data.config import GroundTruthConfig
-from helmetposer_data.groundtruth.intrinsics import SENSORS, RecordingIntrinsics
+from helmetposer_data.groundtruth.intrinsics import (
+    SENSORS,
+    IntrinsicsEstimate,
+    RecordingIntrinsics,
+)
 from helmetposer_data.layout import DatasetRoot
 from helmetposer_data.prepare import PrepareResult, prepare_root, summarize
 from tests.support.helmet_truth import (
     effective_additive_bias,
     effective_intrinsics,
     frame_error_deg,
+    framed_intrinsics,
+    gyro_frame,
     pooled_truth,
     rms,
     symmetric_error,
@@ -101,8 +107,13 @@ def _own_table(root: Path, seqs: list[str], truths: dict) -> dict:
                 E_true = effective_intrinsics(truth, name, idx, sensor)
                 errors.append(f"{100 * symmetric_error(est, E_true):.3f}")
                 excited.append(str(int(est.excited.sum())))
-                pooled[name][sensor][0].append(est)
-                pooled[name][sensor][1].append(E_true)
+                # the device is pooled in the gyro frame: its truth there
+                framed = own.in_gyro_frame().estimate(sensor)
+                assert framed is not None
+                pooled[name][sensor][0].append(framed)
+                pooled[name][sensor][1].append(
+                    framed_intrinsics(truth, name, idx, sensor, gyro_frame(truth, name))
+                )
             p_true = truth[f"{name}/p_HI"]
             lever = [1e3 * np.linalg.norm(x.calibration.p_HI - p_true) for x in (paper, imu)]
             frame = [frame_error_deg(x.calibration.R_HI, truth, name) for x in (paper, imu)]
@@ -114,7 +125,10 @@ def _own_table(root: Path, seqs: list[str], truths: dict) -> dict:
 
 
 def _device_table(results: list[PrepareResult], pooled: dict) -> None:
-    print("\n## 2. Device estimate over the recordings vs the pooled truth\n")
+    print(
+        "\n## 2. Device estimate (in its gyro frame) over the recordings vs the pooled truth "
+        "(linear effective E in the twin's gyro frame)\n"
+    )
     print("| IMU | sensor | recordings | worst symmetric error [%] | worst 1-sigma [%] |")
     print("| --- | --- | ---: | ---: | ---: |")
     helmets = summarize(results, CORRECTED).helmets
@@ -134,7 +148,15 @@ def _device_table(results: list[PrepareResult], pooled: dict) -> None:
             )
 
 
-def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
+def _offset_se(device: IntrinsicsEstimate | None, f_mean: np.ndarray) -> np.ndarray:
+    """(3,) the SE of a label offset ``-(dE f)`` from the device accel's covariance."""
+    if device is None:
+        return np.full(3, np.nan)
+    blocks = [device.covariance[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(3)]
+    return np.sqrt([float(f_mean @ c @ f_mean) for c in blocks])
+
+
+def _label_table(root: Path, seqs: list[str], truths: dict, results: list[PrepareResult]) -> None:
     print("\n## 3. Labels (RMS over valid windows; acc [m/s^2], gyro [rad/s])\n")
     print(
         "| recording | IMU | paper vs effective acc / gyro | paper vs additive bias acc / gyro | "
@@ -144,6 +166,7 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
     print("| --- | --- | --- | --- | --- | --- | --- |")
     offsets: dict[str, list[np.ndarray]] = {name: [] for name in IMUS}
     effective: dict[str, list[np.ndarray]] = {name: [] for name in IMUS}
+    forces: dict[str, list[np.ndarray]] = {name: [] for name in IMUS}
     for seq in seqs:
         truth = truths[seq]
         for name in IMUS:
@@ -161,6 +184,7 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
             offsets[name].append(offset)
             linear = effective_additive_bias(truth, name, idx, imu.windows)
             effective[name].append(np.mean(c.biases.bias_acc[v] - linear[v], axis=0))
+            forces[name].append(window_means(truth[f"{name}/f_I"], idx, imu.windows)[v].mean(0))
             print(
                 f"| {seq} | {name} | {_pair(imu.bias_acc, imu.bias_gyro, eff, v)} | "
                 f"{_pair(imu.bias_acc, imu.bias_gyro, bias, v)} | "
@@ -168,6 +192,13 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
                 f"{_pair(c.bias_acc_denoised, c.bias_gyro_denoised, bias, v)} | "
                 f"{_xyz(offset)} |"
             )
+    helmets = summarize(results, CORRECTED).helmets
+    se = {}
+    for name in IMUS:
+        device = helmets[name].device
+        se[name] = _offset_se(
+            None if device is None else device.accel, np.mean(forces[name], axis=0)
+        )
     for what, table in (
         ("the additive bias", offsets),
         (
@@ -176,24 +207,32 @@ def _label_table(root: Path, seqs: list[str], truths: dict) -> None:
             effective,
         ),
     ):
-        _offset_table(what, table)
+        _offset_table(what, table, se)
 
 
-def _offset_table(what: str, offsets: dict[str, list[np.ndarray]]) -> None:
+def _offset_table(
+    what: str, offsets: dict[str, list[np.ndarray]], device_se: dict[str, np.ndarray]
+) -> None:
     print(
         "\nCorrected accel labels (the device's intrinsics, as prepared) minus "
-        f"{what}, mean over each recording's valid windows [m/s^2]:\n"
+        f"{what}, mean over each recording's valid windows [m/s^2]; the mean's SE from the "
+        "device accel's covariance (its error is shared by all recordings: sqrt(f C_i f), f "
+        "the mean true specific force) and from the recordings' scatter:\n"
     )
     print(
-        "| IMU | recordings | max abs (x / y / z) | mean (x / y / z) | SE of the mean (x / y / z) |"
+        "| IMU | recordings | max abs (x / y / z) | mean (x / y / z) | "
+        "SE from the device E (x / y / z) | SE from the scatter (x / y / z) |"
     )
-    print("| --- | ---: | --- | --- | --- |")
+    print("| --- | ---: | --- | --- | --- | --- |")
     for name, rows in offsets.items():
         table = np.array(rows)
-        se = np.std(table, axis=0, ddof=1) / np.sqrt(len(rows)) if len(rows) > 1 else table * np.nan
+        scatter = (
+            np.std(table, axis=0, ddof=1) / np.sqrt(len(rows)) if len(rows) > 1 else table * np.nan
+        )
         print(
             f"| {name} | {len(rows)} | {_xyz(np.max(np.abs(table), axis=0))} | "
-            f"{_xyz(np.mean(table, axis=0), signed=True)} | {_xyz(se)} |"
+            f"{_xyz(np.mean(table, axis=0), signed=True)} | {_xyz(device_se[name])} | "
+            f"{_xyz(scatter)} |"
         )
 
 
@@ -263,7 +302,7 @@ def main() -> None:
         )
         pooled = _own_table(root, seqs, truths)
         _device_table(corrected, pooled)
-        _label_table(root, seqs, truths)
+        _label_table(root, seqs, truths, corrected)
         _spread_table(paper, corrected)
         print("\n## 5. Wall time\n")
         print("| step | total [s] | per sequence [s] |")

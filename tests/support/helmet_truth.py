@@ -228,16 +228,22 @@ def rms(x: np.ndarray, valid: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x[valid] ** 2)))
 
 
-def frame_error_deg(R_HI: np.ndarray, truth: Truth, imu: str) -> float:
-    """Angle [deg] between ``R_HI`` and the mounting in the gyro's symmetric frame.
+def gyro_frame(truth: Truth, imu: str) -> np.ndarray:
+    """(3,3) the true ``R_HI`` of the frame in which the twin's gyro matrix is symmetric.
 
-    The twin's gyro matrix ``M_g`` has an antisymmetric part ``[theta]x``; an IMU frame in
-    which the gyro's E is symmetric is the true mounting turned by ``Exp(-theta)``.
+    The twin's gyro matrix ``M_g`` has an antisymmetric part ``[theta]x``; the IMU frame in
+    which the gyro's E is symmetric is the true mounting turned by ``Exp(-theta)`` (the
+    frame ``intrinsics.combine_recordings`` pools a device in).
     """
     E = truth[f"{imu}/M_gyro"] - np.eye(3)
     anti = 0.5 * (E - E.T)
     theta = np.array([anti[2, 1], anti[0, 2], anti[1, 0]])
-    frame = truth[f"{imu}/R_HI"] @ so3.exp(-theta)
+    return np.asarray(truth[f"{imu}/R_HI"] @ so3.exp(-theta))
+
+
+def frame_error_deg(R_HI: np.ndarray, truth: Truth, imu: str) -> float:
+    """Angle [deg] between ``R_HI`` and the mounting in the gyro's symmetric frame."""
+    frame = gyro_frame(truth, imu)
     return float(np.degrees(np.linalg.norm(so3.log(np.asarray(R_HI).T @ frame))))
 
 
