@@ -32,6 +32,8 @@ from tests.conftest import SHARED_DIR
 from tests.support.helmet_truth import (
     effective_intrinsics,
     frame_error_deg,
+    framed_intrinsics,
+    gyro_frame,
     pooled_truth,
     rms,
     symmetric_error,
@@ -115,8 +117,17 @@ def test_intrinsics_per_recording_and_device_within_issue_bounds(
             E_true = effective_intrinsics(_truth(twin_root, seq), name, _index(imu), sensor)  # type: ignore[arg-type]
             # measured (seed 0): gyro <= 0.076 %, accel <= 0.122 %
             assert symmetric_error(est, E_true) < target, (seq, sensor)
-            estimates[sensor].append(est)
-            truths[sensor].append(E_true)
+            # the device is pooled in the gyro frame (issue 14 item 3): its truth there
+            estimates[sensor].append(own.in_gyro_frame().estimate(sensor))  # type: ignore[arg-type]
+            truths[sensor].append(
+                framed_intrinsics(
+                    _truth(twin_root, seq),
+                    name,
+                    _index(imu),
+                    sensor,
+                    gyro_frame(_truth(twin_root, seq), name),  # type: ignore[arg-type]
+                )
+            )
     device = summarize(corrected, CORRECTED).helmets[name].device
     assert device is not None and set(device.recordings) == {f"{s}/{name}" for s in LONG}
     for sensor, target in (("gyro", GYRO_TARGET), ("accel", ACC_TARGET)):

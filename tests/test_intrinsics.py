@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -353,8 +353,50 @@ def test_symmetric_part_and_absorbed_rotation() -> None:
     np.testing.assert_allclose(
         turned.absorbed_rotation_rad - est.absorbed_rotation_rad, theta, atol=5e-4
     )
-    combined = intr.device_correction(est, turned)
-    np.testing.assert_allclose(combined, est.symmetric + so3.skew(turned.absorbed_rotation_rad))
+    # The device's E (in the gyro frame) turned into a recording's frame by its gyro rotation:
+    gyro = replace(est, sensor="gyro", E=so3.skew(theta), label="gyro")
+    combined = intr.device_correction(est, gyro)
+    np.testing.assert_allclose(combined, (np.eye(3) + est.E) @ so3.exp(theta) - np.eye(3))
+    np.testing.assert_allclose(intr.device_correction(est, None), est.E)
+    with pytest.raises(intr.IntrinsicsError, match="gyro estimate"):
+        intr.device_correction(est, turned)
+
+
+def test_device_is_pooled_in_the_gyro_frame_with_the_accel_misalignment() -> None:
+    """Recordings whose calibrations differ by a rotation: one device E in the gyro frame.
+
+    Each recording's estimates are the device's (gyro symmetric, accel with a misalignment
+    to the gyro, i.e. an antisymmetric part) seen in its calibration's frame, turned by its
+    own ``theta`` (what the gyro's absorbed rotation measures). The pooled device is in the
+    gyro frame, so it recovers the accel's whole E, its antisymmetric part included, and
+    each recording is corrected with it turned back (issue 14 item 3: the antisymmetric part
+    of the accelerometer is no longer each recording's own estimate).
+    """
+    rec = recording(duration_s=40.0)
+    accel = intr.estimate_intrinsics(rec.t, rec.acc, rec.f_vicon, sensor="accel")
+    gyro_device = replace(accel, sensor="gyro", E=accel.symmetric, label="gyro")
+    recordings = []
+    for k, theta in enumerate(
+        np.array([[0.006, -0.004, 0.002], [-0.003, 0.008, 0.0], [0, 0, 0.005]])
+    ):
+        recordings.append(
+            intr.RecordingIntrinsics(
+                gyro_device.rotated(theta), accel.rotated(theta), label=f"R{k}/livox"
+            )
+        )
+    device = intr.combine_recordings(recordings, label="livox")
+    assert device.accel is not None and device.gyro is not None
+    # first order: the gyro's absorbed rotation is theta up to |S| |theta| (1.6e-4 rad here),
+    # in and out of the gyro frame; the rotations themselves are 5e-3-1e-2
+    second_order = 1e-4
+    np.testing.assert_allclose(device.accel.E, accel.E, atol=second_order)  # antisymmetric too
+    np.testing.assert_allclose(device.gyro.E, gyro_device.E, atol=second_order)
+    for own in recordings:
+        matrices, sources = own.correction(device)
+        assert own.accel is not None and own.gyro is not None
+        np.testing.assert_allclose(matrices["accel"], own.accel.E, atol=second_order)
+        np.testing.assert_allclose(matrices["gyro"], own.gyro.E, atol=second_order)
+        assert sources["accel"] == "device (3 recordings) in the recording's gyro frame"
 
 
 def test_truth_from_track() -> None:
