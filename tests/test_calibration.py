@@ -230,6 +230,7 @@ def test_identity_known_and_dict_round_trip() -> None:
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     from helmetposer_data import synthetic
+
     root = tmp_path_factory.mktemp("twin_cal")
     out = {}
     for sid in ("C_w", "C_r", "C_c"):
@@ -273,6 +274,7 @@ def test_twin_calibration_recovers_the_simulated_mounting(twin, sid: str, imu: s
 
 def test_twin_through_the_bag_reader(twin) -> None:
     from helmetposer_data import bag
+
     paths, truth = twin["C_w"]
     imu = bag.read_imu(paths.bag, str(truth["livox/topic"]), acc_unit=str(truth["livox/acc_unit"]))
     vicon = bag.read_vicon(paths.bag, str(truth["vicon/topic"]))

@@ -431,6 +431,7 @@ def imu_omega(head: AnalyticHead, R_HI: np.ndarray, t: np.ndarray) -> np.ndarray
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     from helmetposer_data import synthetic
+
     root = tmp_path_factory.mktemp("twin")
     out = {}
     for sid in ("B_w", "B_r", "B_c"):

@@ -233,7 +233,6 @@ class PreparedImu(ImuLabels):
         """(K,) gamma residual after the bias fit [rad]."""
         return self.biases.residual_gamma
 
-
     @property
     def n_windows(self) -> int:
         """Number of windows K."""

@@ -358,9 +358,7 @@ class ViconFront:
         valid = None if vicon.valid is None else np.asarray(vicon.valid, bool).tobytes()
         key = (repr(smoothing), valid)
         if key not in self._fits:
-            self._fits[key] = fit_vicon(
-                vicon, max_gap_s=self.config.max_gap_s, smoothing=smoothing
-            )
+            self._fits[key] = fit_vicon(vicon, max_gap_s=self.config.max_gap_s, smoothing=smoothing)
         return self._fits[key]
 
 

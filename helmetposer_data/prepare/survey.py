@@ -215,9 +215,7 @@ def _survey_imus(
     shared = vicon_front(recorded.vicon, settings)  # the Vicon's work once per recording
     for name, imu in recorded.imus.items():
         try:
-            surveyed[name] = SurveyedRecording(
-                imu, recorded.vicon, settings, vicon_front=shared
-            )
+            surveyed[name] = SurveyedRecording(imu, recorded.vicon, settings, vicon_front=shared)
         except (GroundTruthError, ValueError) as exc:
             out[name] = ImuSurvey(None, error=str(exc), rescuable=False)
             continue
