@@ -21,11 +21,14 @@ Usage:
     python benchmarks/bench_helmet.py --duration 120 --sequences A_w,A_r,A_c,B_w,B_r,B_c
     python benchmarks/bench_helmet.py --without temperature,g_sensitivity  # what corrected
         labels cannot model: the warm-up sensitivity and the gyro g-sensitivity
+    python benchmarks/bench_helmet.py --tau-method none  # the device pooled with inverse
+        variances (before issue 14 item 3's random effects)
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import platform
 import sys
 import tempfile
@@ -40,12 +43,15 @@ from helmetposer_data import synthetic
 from helmetposer_data.cache import PreparedImu, open_sequence
 from helmetposer_data.config import GroundTruthConfig
 from helmetposer_data.groundtruth.intrinsics import (
+    DEFAULT_TAU_METHOD,
     SENSORS,
+    TAU_METHODS,
     IntrinsicsEstimate,
     RecordingIntrinsics,
+    combine_recordings,
 )
 from helmetposer_data.layout import DatasetRoot
-from helmetposer_data.prepare import PrepareResult, prepare_root, summarize
+from helmetposer_data.prepare import PrepareResult, helmet, prepare_root, summarize
 from tests.support.helmet_truth import (
     effective_additive_bias,
     effective_intrinsics,
@@ -129,8 +135,11 @@ def _device_table(results: list[PrepareResult], pooled: dict) -> None:
         "\n## 2. Device estimate (in its gyro frame) over the recordings vs the pooled truth "
         "(linear effective E in the twin's gyro frame)\n"
     )
-    print("| IMU | sensor | recordings | worst symmetric error [%] | worst 1-sigma [%] |")
-    print("| --- | --- | ---: | ---: | ---: |")
+    print(
+        "| IMU | sensor | recordings | worst symmetric error [%] | worst 1-sigma [%] | "
+        "tau, between-recording SD, rows xx xy xz / yx .. / zx .. [%] |"
+    )
+    print("| --- | --- | ---: | ---: | ---: | --- |")
     helmets = summarize(results, CORRECTED).helmets
     for name in IMUS:
         device = helmets[name].device
@@ -138,14 +147,24 @@ def _device_table(results: list[PrepareResult], pooled: dict) -> None:
             est = None if device is None else device.estimate(sensor)
             estimates, truths = pooled[name][sensor]
             if est is None or not estimates:
-                print(f"| {name} | {sensor} | 0 | n/a | n/a |")
+                print(f"| {name} | {sensor} | 0 | n/a | n/a | n/a |")
                 continue
-            error = symmetric_error(est, pooled_truth(estimates, truths))
+            error = symmetric_error(est, pooled_truth(estimates, truths, est.between_recording_std))
             worst = float(np.max(np.where(est.excited, est.standard_error, 0.0)))
             print(
                 f"| {name} | {sensor} | {est.n_recordings} | {100 * error:.3f} | "
-                f"{100 * worst:.3f} |"
+                f"{100 * worst:.3f} | {_tau(est)} |"
             )
+
+
+def _tau(est: IntrinsicsEstimate) -> str:
+    """The device's between-recording SD per element, row by row [%] (n/a: none)."""
+    tau = est.between_recording_std
+    if tau is None:
+        return "n/a"
+    return " / ".join(
+        " ".join("n/a" if not np.isfinite(v) else f"{100 * v:.3f}" for v in row) for row in tau
+    )
 
 
 def _offset_se(device: IntrinsicsEstimate | None, f_mean: np.ndarray) -> np.ndarray:
@@ -221,9 +240,10 @@ def _offset_table(
     )
     print(
         "| IMU | recordings | max abs (x / y / z) | mean (x / y / z) | "
-        "SE from the device E (x / y / z) | SE from the scatter (x / y / z) |"
+        "SE from the device E (x / y / z) | mean / SE device (x / y / z) | "
+        "SE from the scatter (x / y / z) |"
     )
-    print("| --- | ---: | --- | --- | --- | --- |")
+    print("| --- | ---: | --- | --- | --- | --- | --- |")
     for name, rows in offsets.items():
         table = np.array(rows)
         scatter = (
@@ -232,8 +252,12 @@ def _offset_table(
         print(
             f"| {name} | {len(rows)} | {_xyz(np.max(np.abs(table), axis=0))} | "
             f"{_xyz(np.mean(table, axis=0), signed=True)} | {_xyz(device_se[name])} | "
-            f"{_xyz(scatter)} |"
+            f"{_z(np.mean(table, axis=0) / device_se[name])} | {_xyz(scatter)} |"
         )
+
+
+def _z(values: np.ndarray) -> str:
+    return " / ".join(f"{float(x):+.1f}" for x in values)
 
 
 def _xyz(values: np.ndarray, *, signed: bool = False) -> str:
@@ -277,7 +301,18 @@ def main() -> None:
         default="",
         help="twin effects to switch off, e.g. temperature,g_sensitivity (RealismConfig names)",
     )
+    parser.add_argument(
+        "--tau-method",
+        choices=TAU_METHODS,
+        default=DEFAULT_TAU_METHOD,
+        help="estimator of the between-recording variance of the device combination "
+        "(random effects; none: the earlier inverse-variance combination)",
+    )
     args = parser.parse_args()
+    # the dataset-wide pass runs in this process: pool the devices with the chosen method
+    helmet.combine_recordings = functools.partial(  # type: ignore[assignment]
+        combine_recordings, method=args.tau_method
+    )
     realism = synthetic.RealismConfig().without(*[n for n in args.without.split(",") if n])
     seqs = args.sequences.split(",")
     with tempfile.TemporaryDirectory(prefix="bench_helmet_") as tmp:
@@ -297,7 +332,8 @@ def main() -> None:
         corrected, t_corrected = _prepare(root, CORRECTED, args.workers)
         print(
             f"# Helmet, intrinsics and label kinds: {len(seqs)} x {args.duration:.0f} s twin "
-            f"({args.sequences}; {realism.describe()}), seed {args.seed}; {args.workers} "
+            f"({args.sequences}; {realism.describe()}), seed {args.seed}; device combination "
+            f"{args.tau_method}; {args.workers} "
             f"workers; Python {platform.python_version()}, numpy {np.__version__}\n"
         )
         pooled = _own_table(root, seqs, truths)

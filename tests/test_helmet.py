@@ -133,7 +133,7 @@ def test_intrinsics_per_recording_and_device_within_issue_bounds(
     for sensor, target in (("gyro", GYRO_TARGET), ("accel", ACC_TARGET)):
         pooled = device.estimate(sensor)  # type: ignore[arg-type]
         assert pooled is not None and pooled.n_recordings == len(LONG)
-        truth = pooled_truth(estimates[sensor], truths[sensor])
+        truth = pooled_truth(estimates[sensor], truths[sensor], pooled.between_recording_std)
         assert symmetric_error(pooled, truth) < target  # measured 0.032 % / 0.054 %
 
 

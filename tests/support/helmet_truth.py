@@ -172,18 +172,22 @@ def symmetric_error(est: IntrinsicsEstimate, E_true: np.ndarray) -> float:
 
 
 def pooled_truth(
-    estimates: Sequence[IntrinsicsEstimate], truths: Sequence[np.ndarray]
+    estimates: Sequence[IntrinsicsEstimate],
+    truths: Sequence[np.ndarray],
+    tau: np.ndarray | None = None,
 ) -> np.ndarray:
     """(3,3) the recordings' effective E pooled as ``intrinsics.combine_device`` pools them.
 
     Each recording's truth is taken in its estimate's frame (its symmetric part plus the
     estimate's own antisymmetric part, which the calibration decides) and weighted element
-    by element with the estimate's inverse variance, like the estimates; compare symmetric
-    parts.
+    by element like the estimates: ``1 / (se_i^2 + tau^2)`` with ``tau`` the device's
+    between-recording standard deviation (``IntrinsicsEstimate.between_recording_std``;
+    None or NaN: 0, inverse-variance weights); compare symmetric parts.
     """
+    tau2 = np.zeros((3, 3)) if tau is None else np.nan_to_num(np.asarray(tau) ** 2, nan=0.0)
     weight = np.stack(
         [
-            np.where(e.excited, 1.0 / np.maximum(e.standard_error, 1e-12) ** 2, 0.0)
+            np.where(e.excited, 1.0 / (np.maximum(e.standard_error, 1e-12) ** 2 + tau2), 0.0)
             for e in estimates
         ]
     )

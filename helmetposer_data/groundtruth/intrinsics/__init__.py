@@ -124,6 +124,13 @@ from helmetposer_data.groundtruth.intrinsics._model import (
     TrackLike,
     standard_error_of,
 )
+from helmetposer_data.groundtruth.intrinsics._pooling import (
+    DEFAULT_TAU_METHOD,
+    TAU_METHODS,
+    Pooled,
+    TauMethod,
+    random_effects,
+)
 from helmetposer_data.groundtruth.intrinsics._recording import (
     DeviceIntrinsics,
     RecordingIntrinsics,
@@ -144,19 +151,23 @@ __all__ = [
     "DEFAULT_INTEGRATION_ORDER",
     "DEFAULT_LOWPASS_HZ",
     "DEFAULT_SEGMENT_S",
+    "DEFAULT_TAU_METHOD",
     "HOLD_STANDARD_ERROR",
     "LOSSES",
     "OUTLIER_WEIGHT",
     "SENSORS",
+    "TAU_METHODS",
     "DeviceIntrinsics",
     "IntrinsicsError",
     "IntrinsicsEstimate",
     "IntrinsicsReport",
     "Loss",
     "NotExcitedError",
+    "Pooled",
     "RecordingIntrinsics",
     "RegressionSystem",
     "Sensor",
+    "TauMethod",
     "TrackLike",
     "build_system",
     "combine_device",
@@ -167,6 +178,7 @@ __all__ = [
     "estimate_recording",
     "gravity_vector",
     "lever_arm_jacobian",
+    "random_effects",
     "segment_index",
     "tilt_jacobian",
     "truth_from_track",
@@ -322,31 +334,48 @@ def combine_device(
     estimates: Sequence[IntrinsicsEstimate],
     *,
     hold_standard_error: float = HOLD_STANDARD_ERROR,
+    method: TauMethod = DEFAULT_TAU_METHOD,
     label: str = "",
 ) -> IntrinsicsEstimate:
-    """Inverse-variance combination of one sensor's estimates over a device's recordings.
+    """Random-effects combination of one sensor's estimates over a device's recordings.
 
-    Each recording contributes its excited elements, each weighted by its inverse variance;
-    an element is excited in the result when the pooled standard error is at most
-    ``hold_standard_error`` (so motion that no single recording excites enough can still
-    determine it together). Element by element, not with the full information matrices:
-    recordings of one device disagree beyond their standard errors (the warm-up changes the
-    scale factors between recordings, by up to 0.2 % on the twin's Livox; what the model
-    leaves out, such as the g-sensitivity, leaks in differently per motion), and the full
-    information weights then extrapolate: on the twin they put a pooled scale factor 0.05 %
-    outside the range of the three recordings' values. Element-wise weights keep every
-    pooled element a weighted mean of the recordings' values.
-    The antisymmetric part averages the recordings' rotations: it is a device property only
-    when the estimates share one frame (:func:`combine_recordings` turns each recording into
-    its gyro frame first).
+    Element by element over the recordings that excite it (:func:`random_effects`): the
+    between-recording variance ``tau^2`` is estimated (Paule-Mandel by default; R. C. Paule,
+    J. Mandel, J. Res. Natl. Bur. Stand. 87 (1982) 377-385; or DerSimonian-Laird, Control.
+    Clin. Trials 7 (1986) 177-188), each recording weighted by ``1 / (se_i^2 + tau^2)``, and
+    the standard error is the modified Hartung-Knapp one (Stat. Med. 20 (2001) 3875; Roever
+    et al., BMC Med. Res. Methodol. 15 (2015) 99) times the Student-t factor of ``k - 1``
+    degrees of freedom, so that +-2 SE covers the device value. Why: the recordings of one
+    device disagree far beyond their standard errors (each has its own deterministic error:
+    the Vicon chain's floor in the accelerometer's gravity column, the warm-up's change of the
+    scale factors, the g-sensitivity leaking in differently per motion); inverse-variance
+    weights then pull an element towards the recordings with small standard errors and large
+    errors and state a standard error that misses the device error (issue 14 item 3: 8.7
+    device SEs on a Livox gravity-column element of the twin; ``method="none"`` is that
+    fixed-effect combination, kept for comparison). The pooled ``tau`` is reported
+    (:attr:`IntrinsicsEstimate.between_recording_std`).
+
+    An element is excited in the result when its random-effects standard error without the
+    small-sample factor (``sqrt(1 / sum w_i)``) is at most ``hold_standard_error``, so motion
+    that no single recording excites enough can still determine it together; the factor
+    (7x with two recordings) says how well the interval is known, not whether the motion
+    determines the element. Element-wise, not with the full information matrices: those
+    extrapolate when the recordings disagree (on the twin a pooled scale factor fell 0.05 %
+    outside the three recordings' values); element-wise weights keep every pooled element a
+    weighted mean of the recordings' values. The antisymmetric part averages the recordings'
+    rotations: a device property only when the estimates share one frame
+    (:func:`combine_recordings` turns each recording into its gyro frame first).
 
     Args:
         estimates: Per-recording estimates of the same sensor.
         hold_standard_error: Elements with a larger pooled standard error are held at 0.
+        method: Estimator of ``tau^2`` (``"paule_mandel"``, ``"dersimonian_laird"``, or
+            ``"none"``: inverse-variance weights, tau = 0, no small-sample factor).
         label: Name of the device for reports.
 
     Returns:
-        The combined :class:`IntrinsicsEstimate` (``n_recordings``, ``spread`` filled in).
+        The combined :class:`IntrinsicsEstimate` (``n_recordings``, ``spread`` and
+        ``between_recording_std`` filled in; a diagonal covariance).
 
     Raises:
         IntrinsicsError: No estimates, mixed sensors, or nothing excited in any recording.
@@ -356,19 +385,26 @@ def combine_device(
     sensors = {e.sensor for e in estimates}
     if len(sensors) > 1:
         raise IntrinsicsError(f"combine_device got estimates of {sorted(sensors)}; pass one sensor")
-    info = np.zeros((9, 9))
-    weighted = np.zeros(9)
-    for est in estimates:
-        inv = _information(est)
-        info += inv
-        weighted += inv @ est.E.ravel()
-    free, cov = _pooled_holds(info, hold_standard_error)
+    values = np.stack([e.E.ravel() for e in estimates])
+    variances = np.stack([np.diag(e.covariance) for e in estimates])
+    usable = np.stack([e.excited.ravel() for e in estimates]) & (variances > 0)
+    vec, var, tau = np.zeros(9), np.zeros(9), np.full(9, math.nan)
+    free = np.zeros(9, dtype=bool)
+    for j in range(9):
+        rows = usable[:, j]
+        if not rows.any():
+            continue
+        pooled = random_effects(values[rows, j], variances[rows, j], method=method)
+        if pooled.information_standard_error > hold_standard_error:
+            continue
+        free[j] = True
+        vec[j], var[j] = pooled.mean, pooled.standard_error**2
+        tau[j] = pooled.tau if pooled.n >= 2 else math.nan
     if not free.any():
         raise IntrinsicsError(
             f"{label or 'device'}: no element excited in the {len(estimates)} recordings combined"
         )
-    vec = np.zeros(9)
-    vec[free] = cov[np.ix_(free, free)] @ weighted[free]
+    cov = np.diag(var)
     n = np.array([e.n_samples for e in estimates], dtype=np.float64)
     rms = np.stack([e.residual_rms for e in estimates])
     raw = np.stack([e.residual_rms_uncorrected for e in estimates])
@@ -386,28 +422,8 @@ def combine_device(
         label=label,
         n_recordings=sum(e.n_recordings for e in estimates),
         spread=_spread(estimates),
+        between_recording_std=np.where(free, tau, math.nan).reshape(3, 3),
     )
-
-
-def _pooled_holds(info: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
-    """Free elements of pooled information (worst held first while above ``limit``), cov."""
-    free = np.diag(info) > 0
-    cov = np.zeros((9, 9))
-    while free.any():
-        cov = np.zeros((9, 9))
-        cov[np.ix_(free, free)] = np.linalg.pinv(info[np.ix_(free, free)])
-        se = np.where(free, np.sqrt(np.clip(np.diag(cov), 0, None)), -1.0)
-        if se.max() <= limit:
-            break
-        free[int(np.argmax(se))] = False
-    return free, cov
-
-
-def _information(est: IntrinsicsEstimate) -> np.ndarray:
-    """(9,9) diagonal: inverse variance of an estimate's excited elements (0 elsewhere)."""
-    variance = np.diag(est.covariance)
-    free = est.excited.ravel() & (variance > 0)
-    return np.diag(np.where(free, 1.0 / np.where(free, variance, 1.0), 0.0))
 
 
 def _spread(estimates: Sequence[IntrinsicsEstimate]) -> np.ndarray:

@@ -113,6 +113,7 @@ class IntrinsicsReport(TypedDict):
     n_outliers: int
     n_recordings: int
     spread: list[list[float | None]] | None
+    between_recording_std: list[list[float | None]] | None
     covariance: list[list[float]]
     truth_correction: list[float]
     truth_correction_std: list[float]
@@ -159,6 +160,7 @@ class IntrinsicsEstimate:
     label: str = ""
     n_recordings: int = 1
     spread: np.ndarray | None = None
+    between_recording_std: np.ndarray | None = None
     truth_correction: np.ndarray = field(default_factory=lambda: np.zeros(0))
     truth_correction_std: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -238,6 +240,9 @@ class IntrinsicsEstimate:
             n_outliers=self.n_outliers,
             n_recordings=self.n_recordings,
             spread=None if self.spread is None else finite_or_none(self.spread),
+            between_recording_std=None
+            if self.between_recording_std is None
+            else finite_or_none(self.between_recording_std),
             covariance=self.covariance.tolist(),
             truth_correction=self.truth_correction.tolist(),
             truth_correction_std=self.truth_correction_std.tolist(),
@@ -255,6 +260,7 @@ class IntrinsicsEstimate:
             if sensor not in SENSORS:
                 raise ValueError(f"sensor {sensor!r}")
             spread = data.get("spread")
+            tau = data.get("between_recording_std")
             est = cls(
                 sensor=sensor,
                 E=_matrix(data["E"], (3, 3)),
@@ -269,6 +275,7 @@ class IntrinsicsEstimate:
                 label=str(data.get("label", "")),
                 n_recordings=int(cast(int, data.get("n_recordings", 1))),
                 spread=None if spread is None else _matrix(spread, (3, 3), np.nan),
+                between_recording_std=None if tau is None else _matrix(tau, (3, 3), np.nan),
                 truth_correction=_matrix(data.get("truth_correction", []), (-1,)),
                 truth_correction_std=_matrix(data.get("truth_correction_std", []), (-1,)),
             )

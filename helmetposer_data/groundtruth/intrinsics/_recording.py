@@ -12,8 +12,10 @@ the rotation, the integrated rate), and solving it jointly made E worse on the t
 (docs/GROUNDTRUTH.md); it stays in the corrected gyro labels.
 
 :func:`combine_recordings` pools one device's recordings (:func:`combine_device` per
-sensor) into a :class:`DeviceIntrinsics` in the device's gyro frame (each recording turned
-so that its gyroscope's E is symmetric, :meth:`RecordingIntrinsics.in_gyro_frame`);
+sensor: random effects, so that recordings that disagree beyond their standard errors are
+weighted more equally and the device's standard error covers its error) into a
+:class:`DeviceIntrinsics` in the device's gyro frame (each recording turned so that its
+gyroscope's E is symmetric, :meth:`RecordingIntrinsics.in_gyro_frame`);
 :meth:`RecordingIntrinsics.correction` gives the matrices a recording's measurements are
 corrected with (the device's whole E turned into the recording's frame by its own gyro
 rotation, :func:`device_correction`).
@@ -46,6 +48,7 @@ from helmetposer_data.groundtruth.intrinsics._model import (
     Sensor,
     TrackLike,
 )
+from helmetposer_data.groundtruth.intrinsics._pooling import DEFAULT_TAU_METHOD, TauMethod
 from helmetposer_data.groundtruth.intrinsics._truth import (
     gravity_vector,
     lever_arm_jacobian,
@@ -346,7 +349,10 @@ def estimate_recording(
 
 
 def combine_recordings(
-    recordings: Sequence[RecordingIntrinsics], *, label: str = ""
+    recordings: Sequence[RecordingIntrinsics],
+    *,
+    label: str = "",
+    method: TauMethod = DEFAULT_TAU_METHOD,
 ) -> DeviceIntrinsics:
     """Pool one device's per-recording estimates, per sensor (:func:`combine_device`).
 
@@ -355,6 +361,8 @@ def combine_recordings(
     part (its misalignment to the gyroscope) is a device property too (module docstring).
     Recordings without an estimate of a sensor are left out of that sensor (and out of
     ``recordings`` when they have none); a sensor no recording determined stays None.
+    ``method``: the estimator of the between-recording variance of :func:`combine_device`
+    (random effects, Paule-Mandel by default; ``"none"``: the fixed-effect combination).
     """
     from helmetposer_data.groundtruth.intrinsics import combine_device
 
@@ -363,7 +371,7 @@ def combine_recordings(
     for sensor in ("gyro", "accel"):
         found = [e for r in framed if (e := r.estimate(sensor)) is not None]
         try:
-            pooled[sensor] = combine_device(found, label=label) if found else None
+            pooled[sensor] = combine_device(found, label=label, method=method) if found else None
         except IntrinsicsError:
             pooled[sensor] = None
     used = tuple(r.label for r in recordings if r.gyro is not None or r.accel is not None)
