@@ -92,7 +92,7 @@ def _own_table(root: Path, seqs: list[str], truths: dict) -> dict:
     print("## 1. Own intrinsics per recording (worst symmetric-part error of excited elements)\n")
     print(
         "| recording | IMU | gyro [%] | accel [%] | excited g/a | lever arm err [mm] "
-        "(paper -> intrinsics) | frame err [deg] (paper -> intrinsics) |"
+        "(paper -> refined with intrinsics) | frame err [deg] (paper -> refined) |"
     )
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
     pooled: dict = {imu: {"gyro": ([], []), "accel": ([], [])} for imu in IMUS}
@@ -121,8 +121,13 @@ def _own_table(root: Path, seqs: list[str], truths: dict) -> dict:
                     framed_intrinsics(truth, name, idx, sensor, gyro_frame(truth, name))
                 )
             p_true = truth[f"{name}/p_HI"]
-            lever = [1e3 * np.linalg.norm(x.calibration.p_HI - p_true) for x in (paper, imu)]
-            frame = [frame_error_deg(x.calibration.R_HI, truth, name) for x in (paper, imu)]
+            # the file's calibration is the paper labels' in every mode (issue 14); the one
+            # refined with the intrinsics (corrected labels) is in the report
+            refined = imu.report["intrinsics"]["refined_calibration"]  # type: ignore[index]
+            p_HI = [paper.calibration.p_HI, np.asarray(refined["p_HI"])]
+            R_HI = [paper.calibration.R_HI, np.asarray(refined["R_HI"])]
+            lever = [1e3 * np.linalg.norm(p - p_true) for p in p_HI]
+            frame = [frame_error_deg(R, truth, name) for R in R_HI]
             print(
                 f"| {seq} | {name} | {errors[0]} | {errors[1]} | {'/'.join(excited)} | "
                 f"{lever[0]:.1f} -> {lever[1]:.1f} | {frame[0]:.3f} -> {frame[1]:.3f} |"

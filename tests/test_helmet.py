@@ -30,6 +30,7 @@ from helmetposer_data.prepare import PrepareResult, prepare_root, summarize
 from helmetposer_data.synthetic.labels import delivered_truth
 from tests.conftest import SHARED_DIR
 from tests.support.helmet_truth import (
+    effective_additive_bias,
     effective_intrinsics,
     frame_error_deg,
     framed_intrinsics,
@@ -193,6 +194,38 @@ def test_corrected_labels_track_the_additive_bias(
         assert rms(imu.bias_acc - effective_acc, valid) < 0.06  # the old, mounting-frame check
         assert rms(c.biases.bias_acc - bias_acc, valid) < rms(imu.bias_acc - bias_acc, valid)
         assert {"bias_corrected", "bias_corrected_denoised"} <= imu.moments.keys()
+
+
+@pytest.mark.parametrize("name", IMUS)
+def test_corrected_labels_mean_offset_is_within_the_device_standard_error(
+    twin_root: Path, corrected: list[PrepareResult], name: str
+) -> None:
+    """Issue 14 item 3: the device SE (random effects) covers the labels' mean offset.
+
+    To first order the corrected accel labels' mean offset against the effective additive
+    bias is ``-(E_device - E) f``, f the mean specific force (gravity), shared by all the
+    recordings: its SE is ``sqrt(f C_i f)`` from the device's covariance, whose +-2 SE is
+    scaled to 95.4 % (Student-t of k - 1 = 2 dof), so 3 SE bounds it at ~99.7 % per axis.
+    """
+    device = summarize(corrected, CORRECTED).helmets[name].device
+    assert device is not None and device.accel is not None
+    accel = device.accel
+    tau = accel.between_recording_std
+    assert tau is not None and (tau[accel.excited] >= 0).all()  # reported per element
+    offsets, forces = [], []
+    for seq in LONG:
+        imu = _imu(twin_root, seq, name)
+        truth = _truth(twin_root, seq)
+        idx, valid = _index(imu), imu.valid
+        c = imu.corrected
+        assert c is not None
+        linear = effective_additive_bias(truth, name, idx, imu.windows)
+        offsets.append(np.mean(c.biases.bias_acc[valid] - linear[valid], axis=0))
+        forces.append(window_means(truth[f"{name}/f_I"], idx, imu.windows)[valid].mean(axis=0))
+    f = np.mean(forces, axis=0)
+    cov = accel.covariance
+    se = np.sqrt([f @ cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] @ f for i in range(3)])
+    assert (np.abs(np.mean(offsets, axis=0)) < 3 * se).all(), (np.mean(offsets, axis=0), se)
 
 
 def test_paper_labels_do_not_depend_on_the_option(twin_root: Path) -> None:

@@ -310,7 +310,11 @@ def test_combine_device_pools_information_and_fills_unexcited_columns() -> None:
         fits.append(intr.estimate_intrinsics(rec.t, rec.acc, rec.f_vicon, sensor="accel"))
     device = intr.combine_device(fits, label="livox")
     assert device.n_recordings == 3 and device.excited.all()
-    assert (device.standard_error < np.min([f.standard_error for f in fits], axis=0)).all()
+    # inverse variance pools information; random effects (the default) adds the recordings'
+    # excess scatter and the Student-t factor of 2 dof, never below it
+    fixed = intr.combine_device(fits, label="livox", method="none")
+    assert (fixed.standard_error < np.min([f.standard_error for f in fits], axis=0)).all()
+    assert (device.standard_error >= fixed.standard_error).all()
     assert _errors(device, E_ACC).max() < ACC_TARGET
     assert device.spread is not None and np.isfinite(device.spread).all()
     # The upright recording alone holds the z column; the device estimate corrects it too.

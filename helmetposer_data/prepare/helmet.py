@@ -21,9 +21,11 @@ the intrinsics) per recording in its first pass (the survey of every recording o
   instead of being lost, and its summary says so; this needs at least
   :data:`MIN_HELMET_RECORDINGS` good recordings of the IMU;
 - the recordings' intrinsics of one IMU (one physical device across the dataset: the Livox
-  and the VectorNav) are pooled with ``intrinsics.combine_recordings``; with
-  ``corrected_labels=True`` every recording's labels are solved with the device's values
-  (its symmetric part, the recording's own absorbed rotation).
+  and the VectorNav) are pooled with ``intrinsics.combine_recordings`` (in the device's gyro
+  frame, random effects per element: the between-recording spread ``tau`` is estimated and
+  reported, and the device's standard error includes it); with ``corrected_labels=True``
+  every recording's labels are solved with the device's whole E turned into the recording's
+  frame (``intrinsics.device_correction``).
 """
 
 from __future__ import annotations
