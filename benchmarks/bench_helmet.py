@@ -95,7 +95,7 @@ def _own_table(root: Path, seqs: list[str], truths: dict) -> dict:
         "(paper -> refined with intrinsics) | frame err [deg] (paper -> refined) |"
     )
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
-    pooled: dict = {imu: {"gyro": ([], []), "accel": ([], [])} for imu in IMUS}
+    pooled: dict = {imu: {"gyro": ([], [], []), "accel": ([], [], [])} for imu in IMUS}
     for seq in seqs:
         truth = truths[seq]
         for name in IMUS:
@@ -117,6 +117,7 @@ def _own_table(root: Path, seqs: list[str], truths: dict) -> dict:
                 framed = own.in_gyro_frame().estimate(sensor)
                 assert framed is not None
                 pooled[name][sensor][0].append(framed)
+                pooled[name][sensor][2].append(seq)
                 pooled[name][sensor][1].append(
                     framed_intrinsics(truth, name, idx, sensor, gyro_frame(truth, name))
                 )
@@ -150,7 +151,7 @@ def _device_table(results: list[PrepareResult], pooled: dict) -> None:
         device = helmets[name].device
         for sensor in SENSORS:
             est = None if device is None else device.estimate(sensor)
-            estimates, truths = pooled[name][sensor]
+            estimates, truths, _ = pooled[name][sensor]
             if est is None or not estimates:
                 print(f"| {name} | {sensor} | 0 | n/a | n/a | n/a |")
                 continue
@@ -160,6 +161,30 @@ def _device_table(results: list[PrepareResult], pooled: dict) -> None:
                 f"| {name} | {sensor} | {est.n_recordings} | {100 * error:.3f} | "
                 f"{100 * worst:.3f} | {_tau(est)} |"
             )
+
+
+def _gravity_column_table(pooled: dict, truths: dict) -> None:
+    """Per recording: its own accel E's error in the column of the mean specific force."""
+    print(
+        "\nOwn accel E per recording (in its gyro frame) minus the twin's linear effective E "
+        "(in the twin's gyro frame), the column of the axis that sees gravity, [%] (SE):\n"
+    )
+    print("| IMU | column | recording | x row | y row | z row |")
+    print("| --- | --- | --- | ---: | ---: | ---: |")
+    for name in IMUS:
+        estimates, framed, seqs = pooled[name]["accel"]
+        if not estimates:
+            continue
+        f = np.mean([np.mean(truths[s][f"{name}/f_I"], axis=0) for s in seqs], axis=0)
+        j = int(np.argmax(np.abs(f)))
+        errors = np.array([e.E[:, j] - t[:, j] for e, t in zip(estimates, framed, strict=True)])
+        for seq, est, err in zip(seqs, estimates, errors, strict=True):
+            cells = " | ".join(
+                f"{100 * err[i]:+.3f} ({100 * est.standard_error[i, j]:.3f})" for i in range(3)
+            )
+            print(f"| {name} | {'xyz'[j]} | {seq} | {cells} |")
+        mean = " | ".join(f"{100 * v:+.3f}" for v in errors.mean(axis=0))
+        print(f"| {name} | {'xyz'[j]} | plain mean | {mean} |")
 
 
 def _tau(est: IntrinsicsEstimate) -> str:
@@ -343,6 +368,7 @@ def main() -> None:
         )
         pooled = _own_table(root, seqs, truths)
         _device_table(corrected, pooled)
+        _gravity_column_table(pooled, truths)
         _label_table(root, seqs, truths, corrected)
         _spread_table(paper, corrected)
         print("\n## 5. Wall time\n")
