@@ -204,7 +204,7 @@ def coverage(args: argparse.Namespace) -> None:
         for k in range(args.coverage):
             seq, seed = sequences[k % len(sequences)], 100 * k + k // len(sequences)
             if args.train:
-                seed = 9000 + 53 * k
+                seed = args.train_seed + 53 * k
             for imu in TOPICS:
                 own, framed = twin_intrinsics(Path(folder), seq, seed, args.duration, imu, realism)
                 offsets.setdefault(imu, []).append(corrected_offset(Path(folder), seq, imu))
@@ -225,7 +225,8 @@ def coverage(args: argparse.Namespace) -> None:
     print(
         f"# Coverage: {args.coverage} twin recordings of {args.duration:.0f} s "
         f"({'smooth' if args.smooth else 'default'} motion), both IMUs; share of excited "
-        "elements within 2 SE of the truth\n"
+        "elements within 2 SE of the truth; intrinsics truth's Vicon cut-offs "
+        f"{_smoothing()} Hz\n"
     )
     print("| IMU | sensor | scale | cross-axis | z RMS | held |")
     print("| --- | --- | ---: | ---: | ---: | ---: |")
@@ -250,6 +251,12 @@ def coverage(args: argparse.Namespace) -> None:
         worst = " / ".join(f"{v:.4f}" for v in np.abs(off).max(axis=0))
         mean = " / ".join(f"{v:+.4f}" for v in off.mean(axis=0))
         print(f"| {imu} | {worst} | {mean} |")
+
+
+def _smoothing() -> tuple[float, float]:
+    from helmetposer_data.groundtruth import _stages
+
+    return _stages.INTRINSICS_SMOOTHING_HZ
 
 
 def corrected_offset(folder: Path, sequence: str, imu: str) -> np.ndarray:
@@ -286,7 +293,20 @@ def main() -> None:
     parser.add_argument(
         "--train", action="store_true", help="coverage on G_*, H_*, seeds 9000 + 53 k"
     )
+    parser.add_argument(
+        "--train-seed", type=int, default=9000, help="--train: first seed (seeds S + 53 k)"
+    )
+    parser.add_argument(
+        "--intrinsics-smoothing",
+        default="",
+        help="coverage: the intrinsics truth's Vicon cut-offs P,R [Hz] (default: the config's)",
+    )
     args = parser.parse_args()
+    if args.intrinsics_smoothing:
+        from helmetposer_data.groundtruth import _stages
+
+        pos, rot = (float(v) for v in args.intrinsics_smoothing.split(","))
+        _stages.INTRINSICS_SMOOTHING_HZ = (pos, rot)  # type: ignore[misc]
     if args.coverage:
         coverage(args)
     elif args.accuracy:

@@ -61,6 +61,7 @@ __all__ = [
     "FRAMES",
     "INPUT_WINDOWS",
     "INTRINSICS_MODES",
+    "INTRINSICS_SMOOTHING_HZ",
     "LABELS",
     "LABEL_KINDS",
     "PIPELINE_VERSION",
@@ -118,6 +119,14 @@ DEFAULT_SMOOTHING_HZ: Smoothing = "auto"
 #: identically, so both sides keep the same spectrum whatever the motion
 #: (``benchmarks/bench_groundtruth.py --smoothing-sweep``, docs/CALIBRATION.md).
 CALIBRATION_SMOOTHING_HZ: tuple[float, float] = (8.0, 6.0)
+
+#: Fixed Vicon low-pass of the intrinsics fit's truth (positions, rotations) [Hz]; the
+#: accelerometer is low-passed at the position cut-off alike. Above the calibration's: at
+#: (8, 6) the truth's nonlinear chain (world-frame acceleration turned by a rotation smoothed
+#: at another cut-off, lever-arm terms) differs from the IMU-frame low-pass of the
+#: measurement by up to 0.2 % in the accelerometer's gravity column on running recordings,
+#: the same in every recording (docs/GROUNDTRUTH.md, "The intrinsics stage", issue 14 item 3).
+INTRINSICS_SMOOTHING_HZ: tuple[float, float] = (16.0, 16.0)
 
 #: Gaussian timescale (sigma) of the denoised bias track [s].
 DEFAULT_DENOISE_TIMESCALE_S = 10.0

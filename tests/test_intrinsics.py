@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from helmetposer_data import so3
-from helmetposer_data.config import CALIBRATION_SMOOTHING_HZ
+from helmetposer_data.config import INTRINSICS_SMOOTHING_HZ
 from helmetposer_data.groundtruth import intrinsics as intr
 from helmetposer_data.groundtruth.interpolation import interpolate_vicon
 from tests.support.helmet_truth import coverage_counts, twin_intrinsics
@@ -128,8 +128,8 @@ def recording(
     if glitches:
         _glitches(tv, pv, qv, rng)
     vicon = SimpleNamespace(t=tv, p=pv, q_wxyz=qv, valid=np.ones(tv.size, bool))
-    # the pipeline fits the intrinsics against the calibration's fixed low-pass (_stages)
-    track = interpolate_vicon(vicon, t, smoothing=CALIBRATION_SMOOTHING_HZ)
+    # the pipeline fits the intrinsics against its own fixed low-pass (_stages)
+    track = interpolate_vicon(vicon, t, smoothing=INTRINSICS_SMOOTHING_HZ)
     omega_v, f_v = intr.truth_from_track(track, GRAVITY)
     return Recording(t, gyro, acc, omega, f, omega_v, f_v)
 
@@ -493,7 +493,7 @@ def _gyro_inputs() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def test_intrinsics_track_is_the_fixed_fit_of_the_confirmed_vicon(tmp_path) -> None:
-    """Reusing the calibration's fit where nothing was put back gives that very fit."""
+    """The intrinsics track is the ``INTRINSICS_SMOOTHING_HZ`` fit of the confirmed Vicon."""
     import dataclasses
 
     from helmetposer_data import synthetic
@@ -509,9 +509,7 @@ def test_intrinsics_track_is_the_fixed_fit_of_the_confirmed_vicon(tmp_path) -> N
     calibration = stages.estimated_calibration(front, config)
     front = stages.confirmed(front, calibration, config)
     samples = stages.intrinsics_samples(front, calibration, config)
-    refit = fit_vicon(
-        front.vicon_rt, max_gap_s=config.max_gap_s, smoothing=CALIBRATION_SMOOTHING_HZ
-    )
+    refit = fit_vicon(front.vicon_rt, max_gap_s=config.max_gap_s, smoothing=INTRINSICS_SMOOTHING_HZ)
     fresh = stages.samples_of(dataclasses.replace(front, spline=refit), calibration, config)
     for name in ("p", "q_wxyz", "v", "omega_body", "a"):
         np.testing.assert_array_equal(getattr(samples.track, name), getattr(fresh.track, name))

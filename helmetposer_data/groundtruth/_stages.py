@@ -7,7 +7,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from helmetposer_data import so3
-from helmetposer_data.config import CALIBRATION_SMOOTHING_HZ, GroundTruthConfig, Smoothing
+from helmetposer_data.config import (
+    CALIBRATION_SMOOTHING_HZ,
+    INTRINSICS_SMOOTHING_HZ,
+    GroundTruthConfig,
+    Smoothing,
+)
 from helmetposer_data.groundtruth import intrinsics as intr
 from helmetposer_data.groundtruth._model import (
     IMU_GAP_FACTOR,
@@ -535,22 +540,23 @@ def samples_of(front: Front, calibration: Calibration, config: GroundTruthConfig
 def intrinsics_samples(
     front: Front, calibration: Calibration, config: GroundTruthConfig
 ) -> Samples:
-    """The samples against the calibration's fixed-cut-off fit of the confirmed Vicon.
+    """The samples against a fixed-cut-off fit of the confirmed Vicon (the intrinsics' truth).
 
     The intrinsics regression compares the IMU with rates and specific forces differentiated
-    from the track, low-passed alike on both sides (``CALIBRATION_SMOOTHING_HZ``, as the
-    calibration does): the labels' ``"auto"`` fit keeps the Vicon's noise up to where the
-    motion ends, which the second derivative turns into regression noise.
+    from the track, low-passed alike on both sides (``INTRINSICS_SMOOTHING_HZ``; the
+    accelerometer is low-passed at its position cut-off): the labels' ``"auto"`` fit keeps
+    the Vicon's noise up to where the motion ends, which the second derivative turns into
+    regression noise. Not the calibration's (8, 6) Hz: there the truth's chain (world-frame
+    acceleration turned by a rotation smoothed at another cut-off) is not the IMU-frame
+    low-pass of the measurement, an error of the accelerometer's gravity column shared by
+    the recordings (docs/GROUNDTRUTH.md, "The intrinsics stage").
     """
     if front.spline is None:
         raise GroundTruthError(f"{front.where}: internal: intrinsics need the confirmed front")
-    nothing_put_back = front.screen is not None and front.screen.confirmed.shape[0] == 0
-    spline = front.calibration_spline if nothing_put_back else None
-    if spline is None:  # the IMU confirmed intervals back in (or no screen): fit them too
-        try:
-            spline = _fit(front, front.vicon_rt, config, CALIBRATION_SMOOTHING_HZ)
-        except InterpolationError as exc:
-            raise GroundTruthError(f"{front.where}: {exc}") from exc
+    try:
+        spline = _fit(front, front.vicon_rt, config, INTRINSICS_SMOOTHING_HZ)
+    except InterpolationError as exc:
+        raise GroundTruthError(f"{front.where}: {exc}") from exc
     return samples_of(replace(front, spline=spline), calibration, config)
 
 
