@@ -29,6 +29,17 @@ Usage:
     python benchmarks/bench_intrinsics.py --coverage 20 [--duration 120] [--smooth]
     python benchmarks/bench_intrinsics.py --coverage 30 --duration 120 --train \
         [--without g_sensitivity]  # the diagnosis: own recordings, one effect off
+    python benchmarks/bench_intrinsics.py --chain 8 --duration 120 --train-seed 4100 \
+        [--without vicon_noise]
+        # issue 14 item 3: which part of the Vicon-derived truth makes the accel error
+
+Chain (``--chain N``): N running twin recordings (G_r, H_r, I_r, J_r in turn, seeds
+``--train-seed`` + 31 k, never the benchmark's), both IMUs; the accelerometer fit repeated
+with parts of its truth replaced by the twin's exact values (true gravity direction, true
+motion acceleration, the noise-free Vicon poses through the pipeline's spline at the true
+mounting and times, cut-offs (8, 6) / (16, 16) / none, the exact specific force, robust or
+plain weights); per variant the mean and RMS over the recordings of the error of the column
+that sees gravity [%] and the RMS z of that column.
 """
 
 from __future__ import annotations
@@ -253,6 +264,147 @@ def coverage(args: argparse.Namespace) -> None:
         print(f"| {imu} | {worst} | {mean} |")
 
 
+def _accel_fit(
+    samples: SimpleNamespace,
+    truth: np.ndarray,
+    jac: np.ndarray | None,
+    prefilter: float | None,
+    loss: str = "tukey",
+) -> intr.IntrinsicsEstimate:
+    ok = samples.valid & np.isfinite(truth).all(axis=1)
+    return intr.estimate_intrinsics(
+        samples.t,
+        samples.acc,
+        truth,
+        sensor="accel",
+        valid=ok,
+        truth_jacobian=jac,
+        meas_lowpass_hz=prefilter,
+        loss=loss,  # type: ignore[arg-type]
+    )
+
+
+def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Namespace, imu: str):
+    """{variant: (E error [%], SE [%])} of one recording's accelerometer and the gravity column."""
+    from dataclasses import replace
+
+    from helmetposer_data import synthetic
+    from helmetposer_data.bag import read_sequence
+    from helmetposer_data.config import GroundTruthConfig
+    from helmetposer_data.groundtruth import _stages
+    from helmetposer_data.layout import DatasetRoot
+    from tests.support.helmet_truth import (
+        ACC_UNITS,
+        TOPICS,
+        framed_intrinsics,
+        linear_effective_intrinsics,
+    )
+
+    root = DatasetRoot(folder)
+    realism = synthetic.RealismConfig().without(*[n for n in args.without.split(",") if n])
+    synthetic.generate_sequence(
+        root, sequence, duration_s=args.duration, seed=seed, realism=realism
+    )
+    truth = synthetic.load_truth(root.truth(sequence))
+    rec = read_sequence(
+        root.raw(sequence), {imu: TOPICS[imu]}, "/vicon/helmet", acc_units=ACC_UNITS.get(imu)
+    )
+    config = GroundTruthConfig(intrinsics="estimate")
+    front = _stages.front_of(rec.imus[imu], rec.vicon, config)
+    cal = _stages.estimated_calibration(front, config)
+    front = _stages.confirmed(front, cal, config)
+    idx_all = None
+    g_W = intr.gravity_vector(config.gravity)
+    R_true, p_true = np.asarray(truth[f"{imu}/R_HI"]), np.asarray(truth[f"{imu}/p_HI"])
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    tv = np.asarray(truth["vicon/t_true"])
+    clean = SimpleNamespace(
+        t=tv,
+        p=np.asarray(truth["vicon/p_WH"]),
+        q_wxyz=np.asarray(truth["vicon/q_WH_wxyz"]),
+        valid=np.ones(tv.size, bool),
+    )
+    for cut in ((8.0, 6.0), (16.0, 16.0)):
+        spline = _stages._fit(front, front.vicon_rt, config, cut)
+        smp = _stages.samples_of(replace(front, spline=spline), cal, config)
+        idx = np.flatnonzero(smp.inside)
+        idx_all = idx if idx_all is None else idx_all
+        sm = SimpleNamespace(t=smp.t, acc=smp.acc, valid=smp.imu_ok & smp.track.valid)
+        _, f_v = intr.truth_from_track(smp.track, config.gravity)
+        jac = np.concatenate(
+            [intr.lever_arm_jacobian(smp.track, cal.R_HI), intr.tilt_jacobian(smp.track, g_W)],
+            axis=2,
+        )
+        ref_cal = framed_intrinsics(truth, imu, idx, "accel", cal.R_HI)
+        name = f"pipeline {cut[0]:g},{cut[1]:g} Hz"
+        est = _accel_fit(sm, f_v, jac, cut[0])
+        out[name] = (est.E - ref_cal, est.standard_error)
+        if cut == (8.0, 6.0):
+            est = _accel_fit(sm, f_v, jac, cut[0], "none")
+            out[name + ", plain weights"] = (est.E - ref_cal, est.standard_error)
+            C = cal.R_HI.T @ R_true  # true IMU frame -> the calibration's
+            R_t = so3.quat_to_matrix(np.asarray(truth[f"{imu}/q_WI_wxyz"])[idx])
+            g_t = np.array([0.0, 0.0, -float(truth["gravity"])])
+            G_t = -np.einsum("nji,j->ni", R_t, g_t) @ C.T
+            A_t = np.asarray(truth[f"{imu}/f_I"])[idx] @ C.T - G_t
+            G_v = -np.einsum("nji,j->ni", so3.quat_to_matrix(smp.track.q_wxyz), g_W)
+            A_v = f_v - G_v
+            est = _accel_fit(sm, A_v + G_t, jac, cut[0])
+            out[name + ", true gravity direction"] = (est.E - ref_cal, est.standard_error)
+            est = _accel_fit(sm, A_t + G_v, jac, cut[0])
+            out[name + ", true motion acceleration"] = (est.E - ref_cal, est.standard_error)
+            ref = linear_effective_intrinsics(truth, imu, idx, "accel")
+            t_true = np.asarray(truth[f"{imu}/t_true"])[idx]
+            for label, chain_cut in (("8,6", cut), ("16,16", (16.0, 16.0)), ("none", None)):
+                track = transform_track(
+                    interpolate_vicon(clean, t_true, smoothing=chain_cut), R_true, p_true
+                )
+                _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
+                pre = None if chain_cut is None else chain_cut[0]
+                est = _accel_fit(sm, f_c, None, pre)
+                out[f"noise-free Vicon, true mounting, {label} Hz"] = (
+                    est.E - ref,
+                    est.standard_error,
+                )
+            f_true = np.asarray(truth[f"{imu}/f_I"])[idx]
+            for loss in ("tukey", "none"):
+                est = _accel_fit(sm, f_true, None, None, loss)
+                out[f"exact specific force, {loss}"] = (est.E - ref, est.standard_error)
+    assert idx_all is not None
+    column = int(np.argmax(np.abs(np.asarray(truth[f"{imu}/f_I"])[idx_all].mean(axis=0))))
+    return {k: (100 * e[:, column], 100 * se[:, column]) for k, (e, se) in out.items()}, column
+
+
+def chain(args: argparse.Namespace) -> None:
+    import tempfile
+
+    sequences = ("G_r", "H_r", "I_r", "J_r")
+    rows: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray]]] = {}
+    columns: dict[str, set[int]] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for k in range(args.chain):
+            seq, seed = sequences[k % len(sequences)], args.train_seed + 31 * k
+            for imu in ("livox", "vectornav"):
+                result, column = _chain_variants(Path(folder), seq, seed, args, imu)
+                columns.setdefault(imu, set()).add(column)
+                for name, value in result.items():
+                    rows.setdefault((imu, name), []).append(value)
+    print(
+        f"# Chain: {args.chain} running twin recordings of {args.duration:.0f} s (seeds "
+        f"{args.train_seed} + 31 k; off: {args.without or 'nothing'}); accelerometer, the "
+        "column that sees gravity (x / y / z rows), estimate minus truth [%]\n"
+    )
+    print("| IMU | truth of the fit | mean over recordings | RMS over recordings | RMS z |")
+    print("| --- | --- | --- | --- | ---: |")
+    for (imu, name), values in rows.items():
+        err = np.array([v[0] for v in values])
+        z = err / np.array([v[1] for v in values])
+        mean = " / ".join(f"{v:+.3f}" for v in err.mean(axis=0))
+        spread = " / ".join(f"{v:.3f}" for v in np.sqrt((err**2).mean(axis=0)))
+        print(f"| {imu} | {name} | {mean} | {spread} | {np.sqrt((z**2).mean()):.2f} |")
+    print(f"\ncolumns that see gravity: {columns}")
+
+
 def _smoothing() -> tuple[float, float]:
     from helmetposer_data.groundtruth import _stages
 
@@ -293,6 +445,7 @@ def main() -> None:
     parser.add_argument(
         "--train", action="store_true", help="coverage on G_*, H_*, seeds 9000 + 53 k"
     )
+    parser.add_argument("--chain", type=int, default=0, help="chain diagnosis recordings")
     parser.add_argument(
         "--train-seed", type=int, default=9000, help="--train: first seed (seeds S + 53 k)"
     )
@@ -307,7 +460,9 @@ def main() -> None:
 
         pos, rot = (float(v) for v in args.intrinsics_smoothing.split(","))
         _stages.INTRINSICS_SMOOTHING_HZ = (pos, rot)  # type: ignore[misc]
-    if args.coverage:
+    if args.chain:
+        chain(args)
+    elif args.coverage:
         coverage(args)
     elif args.accuracy:
         accuracy(args)
