@@ -32,6 +32,7 @@ Usage:
     python benchmarks/bench_intrinsics.py --chain 8 --duration 120 --train-seed 4100 \
         [--without vicon_noise]
         # issue 14 item 3: which part of the Vicon-derived truth makes the accel error
+    python benchmarks/bench_intrinsics.py --broad --intrinsics-smoothing 8,6  # real BROAD
 
 Chain (``--chain N``): N running twin recordings (G_r, H_r, I_r, J_r in turn, seeds
 ``--train-seed`` + 31 k, never the benchmark's), both IMUs; the accelerometer fit repeated
@@ -405,6 +406,39 @@ def chain(args: argparse.Namespace) -> None:
     print(f"\ncolumns that see gravity: {columns}")
 
 
+def broad() -> None:
+    """Real BROAD (one IMU, six trials): the accel fit's residual, SEs and E per trial."""
+    from helmetposer_data.config import GroundTruthConfig
+    from helmetposer_data.groundtruth import compute_ground_truth
+    from tests.support.broad import BROAD_GRAVITY, load_broad
+
+    folder = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "broad"
+    if not folder.is_dir():
+        folder = Path("/work/shared/data/broad")
+    config = GroundTruthConfig(intrinsics="estimate", gravity=BROAD_GRAVITY)
+    print(
+        f"# BROAD accelerometer intrinsics, intrinsics truth's Vicon cut-offs {_smoothing()} Hz"
+        "\n\n| trial | residual RMS x / y / z [m/s^2] | median SE [%] | E diagonal [%] |"
+    )
+    print("| --- | --- | ---: | --- |")
+    estimates = []
+    for path in sorted(folder.glob("*.npz")):
+        rec = load_broad(path)
+        gt = compute_ground_truth(rec.imu, rec.vicon, config)
+        est = None if gt.intrinsics is None else gt.intrinsics.accel
+        if est is None or not est.excited.all():
+            print(f"| {path.stem} | not all elements excited | | |")
+            continue
+        estimates.append(est)
+        resid = " / ".join(f"{v:.4f}" for v in est.residual_rms)
+        diag = " / ".join(f"{100 * v:+.3f}" for v in np.diag(est.E))
+        print(f"| {path.stem} | {resid} | {100 * np.median(est.standard_error):.3f} | {diag} |")
+    if len(estimates) > 1:
+        E = np.array([e.E for e in estimates])
+        z = (E - E.mean(axis=0)) / np.array([e.standard_error for e in estimates])
+        print(f"\nRMS z of the trials' E about their mean: {np.sqrt(np.mean(z**2)):.2f}")
+
+
 def _smoothing() -> tuple[float, float]:
     from helmetposer_data.groundtruth import _stages
 
@@ -446,6 +480,7 @@ def main() -> None:
         "--train", action="store_true", help="coverage on G_*, H_*, seeds 9000 + 53 k"
     )
     parser.add_argument("--chain", type=int, default=0, help="chain diagnosis recordings")
+    parser.add_argument("--broad", action="store_true", help="real BROAD accel fits")
     parser.add_argument(
         "--train-seed", type=int, default=9000, help="--train: first seed (seeds S + 53 k)"
     )
@@ -460,7 +495,9 @@ def main() -> None:
 
         pos, rot = (float(v) for v in args.intrinsics_smoothing.split(","))
         _stages.INTRINSICS_SMOOTHING_HZ = (pos, rot)  # type: ignore[misc]
-    if args.chain:
+    if args.broad:
+        broad()
+    elif args.chain:
         chain(args)
     elif args.coverage:
         coverage(args)
