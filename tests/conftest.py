@@ -5,8 +5,12 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
+
+if TYPE_CHECKING:
+    from helmetposer_data.layout import DatasetRoot
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:
@@ -61,3 +65,23 @@ def vendored_bags_dir() -> Path:
             "(restore tests/data/bags from git)"
         )
     return VENDORED_BAGS_DIR
+
+
+#: The walking recordings of :func:`smooth_walk_bags` (the prepare-order and single-pass tests).
+SMOOTH_WALK_IDS = ("A_w", "B_w", "C_w", "D_w", "E_w")
+
+
+@pytest.fixture(scope="session")
+def smooth_walk_bags(tmp_path_factory: pytest.TempPathFactory) -> DatasetRoot:
+    """Five 40 s walking twins with version 2's smooth motion, generated once per session.
+
+    Smooth motion makes C_w's lever arm weak (issue 14's order-dependence scenario); with the
+    heel strikes and glances of version 3 every recording calibrates itself. Tests copy the
+    bags they need into their own roots and never write here.
+    """
+    from helmetposer_data import layout, synthetic
+
+    source = layout.DatasetRoot(tmp_path_factory.mktemp("smooth_walks"))
+    smooth = synthetic.RealismConfig().smooth_motion()
+    synthetic.generate_dataset(source, SMOOTH_WALK_IDS, duration_s=40.0, workers=2, realism=smooth)
+    return source

@@ -23,6 +23,7 @@ from helmetposer_data.cache import open_sequence
 from helmetposer_data.config import GroundTruthConfig
 from helmetposer_data.layout import DatasetRoot
 from helmetposer_data.prepare import PrepareError, ensure_prepared, prepare_root
+from tests.conftest import SMOOTH_WALK_IDS
 
 IDS = ("A_w", "B_w", "C_w", "D_w", "E_w")
 WEAK = "C_w"
@@ -33,13 +34,10 @@ LABELS = ("bias_acc", "bias_gyro", "bias_acc_denoised", "bias_gyro_denoised", "a
 
 
 @pytest.fixture(scope="module")
-def bags(tmp_path_factory: pytest.TempPathFactory) -> DatasetRoot:
-    source = DatasetRoot(tmp_path_factory.mktemp("order_source"))
-    # Version 2's smooth motion: it makes C_w's lever arm weak (the scenario of the issue);
-    # with the heel strikes and glances of version 3 every recording calibrates itself.
-    smooth = synthetic.RealismConfig().smooth_motion()
-    synthetic.generate_dataset(source, IDS, duration_s=40.0, workers=2, realism=smooth)
-    return source
+def bags(smooth_walk_bags: DatasetRoot) -> DatasetRoot:
+    """The session's smooth-motion walks (tests/conftest.py): C_w's lever arm is weak there."""
+    assert set(IDS) <= set(SMOOTH_WALK_IDS)
+    return smooth_walk_bags
 
 
 def _root(bags: DatasetRoot, dest: Path, ids: Iterable[str]) -> DatasetRoot:

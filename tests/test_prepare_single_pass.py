@@ -29,7 +29,6 @@ import numpy as np
 import pytest
 
 from helmetposer_data import bag as bag_module
-from helmetposer_data import synthetic
 from helmetposer_data.bag import read_sequence
 from helmetposer_data.cache import DEFAULT_IMU_TOPICS, DEFAULT_VICON_TOPIC
 from helmetposer_data.config import GroundTruthConfig
@@ -38,6 +37,7 @@ from helmetposer_data.groundtruth.records import ImuLabels
 from helmetposer_data.layout import DatasetRoot
 from helmetposer_data.prepare import prepare_root
 from helmetposer_data.prepare.survey import surveys_of
+from tests.conftest import SMOOTH_WALK_IDS
 from tests.support.same import assert_same
 
 IDS = ("A_w", "B_w", "C_w", "D_w")
@@ -56,11 +56,10 @@ _TRUTH = (
 
 
 @pytest.fixture(scope="module")
-def bags(tmp_path_factory: pytest.TempPathFactory) -> DatasetRoot:
-    source = DatasetRoot(tmp_path_factory.mktemp("single_source"))
-    smooth = synthetic.RealismConfig().smooth_motion()
-    synthetic.generate_dataset(source, IDS, duration_s=40.0, workers=2, realism=smooth)
-    return source
+def bags(smooth_walk_bags: DatasetRoot) -> DatasetRoot:
+    """The session's smooth-motion walks (tests/conftest.py); IDS of them are prepared."""
+    assert set(IDS) <= set(SMOOTH_WALK_IDS)
+    return smooth_walk_bags
 
 
 def _copy(bags: DatasetRoot, dest: Path) -> DatasetRoot:
