@@ -290,30 +290,15 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
     from dataclasses import replace
 
     from helmetposer_data import synthetic
-    from helmetposer_data.bag import read_sequence
-    from helmetposer_data.config import GroundTruthConfig
     from helmetposer_data.groundtruth import _stages
-    from helmetposer_data.layout import DatasetRoot
     from tests.support.helmet_truth import (
-        ACC_UNITS,
-        TOPICS,
         framed_intrinsics,
         linear_effective_intrinsics,
+        twin_front,
     )
 
-    root = DatasetRoot(folder)
     realism = synthetic.RealismConfig().without(*[n for n in args.without.split(",") if n])
-    synthetic.generate_sequence(
-        root, sequence, duration_s=args.duration, seed=seed, realism=realism
-    )
-    truth = synthetic.load_truth(root.truth(sequence))
-    rec = read_sequence(
-        root.raw(sequence), {imu: TOPICS[imu]}, "/vicon/helmet", acc_units=ACC_UNITS.get(imu)
-    )
-    config = GroundTruthConfig(intrinsics="estimate")
-    front = _stages.front_of(rec.imus[imu], rec.vicon, config)
-    cal = _stages.estimated_calibration(front, config)
-    front = _stages.confirmed(front, cal, config)
+    truth, front, cal, config = twin_front(folder, sequence, seed, args.duration, imu, realism)
     idx_all = None
     g_W = intr.gravity_vector(config.gravity)
     R_true, p_true = np.asarray(truth[f"{imu}/R_HI"]), np.asarray(truth[f"{imu}/p_HI"])

@@ -18,13 +18,19 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from helmetposer_data import so3
 from helmetposer_data.groundtruth.intrinsics import IntrinsicsEstimate, RecordingIntrinsics, Sensor
 from helmetposer_data.groundtruth.preintegration import Windows
+
+if TYPE_CHECKING:
+    from helmetposer_data.config import GroundTruthConfig
+    from helmetposer_data.groundtruth._stages import Front
+    from helmetposer_data.groundtruth.records import Calibration
+    from helmetposer_data.synthetic import SyntheticTruth
 
 
 class Truth(Protocol):
@@ -279,13 +285,14 @@ def coverage_counts(
     return out
 
 
-def twin_intrinsics(
+def twin_front(
     folder: Path, sequence: str, seed: int, duration_s: float, imu: str, realism: object = None
-) -> tuple[RecordingIntrinsics, dict[Sensor, np.ndarray]]:
-    """One twin recording through the pipeline's calibration and intrinsics stage.
+) -> tuple[SyntheticTruth, Front, Calibration, GroundTruthConfig]:
+    """One twin recording generated and taken through calibration and IMU confirmation.
 
-    Returns the recording's intrinsics (``compute_ground_truth``'s, in its calibration's
-    frame) and the true E in that frame per sensor (:func:`framed_intrinsics`).
+    Returns ``(truth, front, calibration, settings)``: the twin's truth file, the confirmed
+    front of ``_stages`` (Vicon intervals the IMU confirmed back in), the estimated
+    calibration and the ``GroundTruthConfig(intrinsics="estimate")`` used.
     """
     from helmetposer_data import synthetic
     from helmetposer_data.bag import read_sequence
@@ -310,6 +317,22 @@ def twin_intrinsics(
     front = stages.front_of(recording.imus[imu], recording.vicon, settings)
     calibration = stages.estimated_calibration(front, settings)
     front = stages.confirmed(front, calibration, settings)
+    return truth, front, calibration, settings
+
+
+def twin_intrinsics(
+    folder: Path, sequence: str, seed: int, duration_s: float, imu: str, realism: object = None
+) -> tuple[RecordingIntrinsics, dict[Sensor, np.ndarray]]:
+    """One twin recording through the pipeline's calibration and intrinsics stage.
+
+    Returns the recording's intrinsics (``compute_ground_truth``'s, in its calibration's
+    frame) and the true E in that frame per sensor (:func:`framed_intrinsics`).
+    """
+    from helmetposer_data.groundtruth import _stages as stages
+
+    truth, front, calibration, settings = twin_front(
+        folder, sequence, seed, duration_s, imu, realism
+    )
     samples = stages.intrinsics_samples(front, calibration, settings)
     own = stages.own_intrinsics(samples, calibration, settings, imu)
     idx = np.flatnonzero(samples.inside)
