@@ -374,12 +374,17 @@ def vicon_front_of(vicon: ViconStream, config: GroundTruthConfig) -> ViconFront 
     raises the error that names it (the same error as without sharing).
     """
     try:
-        vicon_t = np.asarray(vicon.t, dtype=np.float64)
-        clock = _retimed(vicon_t, vicon, config, topic_of(vicon, "<vicon>"))
-        vicon_all = ViconArrays.of(vicon, t=clock.t)
-        vicon_rt, fit, screened, screen = _screened(vicon_all, config, "")
+        return _vicon_front(vicon, config, "")
     except (ValueError, RuntimeError):
         return None
+
+
+def _vicon_front(vicon: ViconStream, config: GroundTruthConfig, where: str) -> ViconFront:
+    """The Vicon re-timed, screened and fitted (errors name ``where``)."""
+    vicon_t = np.asarray(vicon.t, dtype=np.float64)
+    clock = _retimed(vicon_t, vicon, config, topic_of(vicon, "<vicon>"))
+    vicon_all = ViconArrays.of(vicon, t=clock.t)
+    vicon_rt, fit, screened, screen = _screened(vicon_all, config, where)
     return ViconFront(vicon, config, clock, vicon_all, vicon_rt, fit, screened, screen)
 
 
@@ -392,35 +397,29 @@ def front_of(
     """Steps 1-2 for one IMU: its stamps re-timed, and the Vicon's (``shared``'s when given).
 
     ``shared`` (:func:`vicon_front_of` of the same ``vicon`` and ``config``) gives the same
-    front without re-timing, screening and fitting the Vicon again.
+    front without re-timing, screening and fitting the Vicon again; without it (or made from
+    another stream or settings) the front computes its own.
     """
     where = f"IMU {topic_of(imu, '<imu>')} vs Vicon {topic_of(vicon, '<vicon>')}"
     t_stamp, acc_all, gyro_all, ok_all = _imu_arrays(imu)
     imu_clock = _retimed(t_stamp, imu, config, topic_of(imu, "<imu>"))
     if shared is None or shared.vicon is not vicon or shared.config != config:
-        shared = None
-        vicon_t = np.asarray(vicon.t, dtype=np.float64)
-        vicon_clock = _retimed(vicon_t, vicon, config, topic_of(vicon, "<vicon>"))
-        vicon_all = ViconArrays.of(vicon, t=vicon_clock.t)
-        vicon_rt, fit, screened, screen = _screened(vicon_all, config, where)
-    else:
-        vicon_clock, vicon_all, vicon_rt = shared.clock, shared.vicon_all, shared.vicon_rt
-        fit, screened, screen = shared.calibration_spline, shared.screened_spline, shared.screen
+        shared = _vicon_front(vicon, config, where)
     imu_rt = ImuArrays.of(imu, t=imu_clock.t)
     return Front(
         where,
         imu_clock,
-        vicon_clock,
+        shared.clock,
         imu_rt,
-        vicon_rt,
+        shared.vicon_rt,
         None,
-        screen,
+        shared.screen,
         acc_all,
         gyro_all,
         ok_all,
-        vicon_all,
-        fit,
-        screened,
+        shared.vicon_all,
+        shared.calibration_spline,
+        shared.screened_spline,
         shared,
     )
 
