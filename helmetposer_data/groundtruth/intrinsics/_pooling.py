@@ -29,7 +29,7 @@ Its standard error is the Hartung-Knapp one (J. Hartung, G. Knapp, Stat. Med. 20
 C. Roever, G. Knapp, T. Friede, BMC Med. Res. Methodol. 15 (2015) 99: never below the
 random-effects variance ``1 / sum w_i``), and since ``(mu_hat - mu) / SE`` is then Student-t
 with ``k - 1`` degrees of freedom, the variance is scaled by ``(t_{k-1} / 2)^2`` at the +-2 SE
-level, as the per-recording jackknife is (``_solver.small_sample_factor``), so that +-2 SE
+level (:func:`t_factor`, which the per-recording jackknife uses too), so that +-2 SE
 covers 95.4 %.
 """
 

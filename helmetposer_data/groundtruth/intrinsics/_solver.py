@@ -21,6 +21,7 @@ from helmetposer_data.groundtruth.intrinsics._model import (
     Loss,
     RegressionSystem,
 )
+from helmetposer_data.groundtruth.intrinsics._pooling import t_factor
 from helmetposer_data.robust import robust_std
 
 _HOLD_ROUNDS = 4
@@ -121,25 +122,15 @@ class _Problem:
         return np.asarray(sums.reshape(-1, *values.shape[1:]))
 
 
-#: Two-sided coverage the reported standard errors are scaled for (that of +-2 SE).
-_COVERAGE_Z = 2.0
-#: Apply the Student-t small-sample factor (module global so that it can be compared off).
-T_CORRECTION = True
-
-
 def small_sample_factor(n_blocks: int) -> float:
     """Variance factor ``(t_{G-1} / z)^2`` at the +-2 SE level for ``G`` jackknife blocks.
 
     A jackknife variance over ``G`` blocks has ``G - 1`` degrees of freedom, so
     ``(estimate - truth) / SE`` is Student-t, not normal: with 7 blocks +-2 SE covers 89 %
-    instead of 95.4 %. Scaling the variance by this factor makes +-2 SE cover 95.4 % again.
+    instead of 95.4 %. Scaling the variance by this factor makes +-2 SE cover 95.4 % again
+    (:func:`~helmetposer_data.groundtruth.intrinsics._pooling.t_factor`; 1 below 3 blocks).
     """
-    if not T_CORRECTION or n_blocks < 3:
-        return 1.0
-    from scipy.stats import norm, t
-
-    level = float(norm.cdf(_COVERAGE_Z))
-    return float((t.ppf(level, n_blocks - 1) / _COVERAGE_Z) ** 2)
+    return 1.0 if n_blocks < 3 else t_factor(n_blocks - 1)
 
 
 def jackknife_blocks(n_segments: int, block_segments: int) -> np.ndarray:
