@@ -89,7 +89,7 @@ __all__ = [
 
 #: Version of the ground-truth numerics; part of the fingerprint, so prepared files are
 #: rebuilt when the numerics change.
-PIPELINE_VERSION = 4
+PIPELINE_VERSION = 5
 
 Scheme = Literal["midpoint", "euler"]
 #: Pre-integration schemes (``preintegration.preintegrate``).
@@ -290,6 +290,13 @@ class GroundTruthConfig:
             ``interpolation.adaptive_cutoffs``), low-pass cut-offs [Hz] (one value, or a
             (positions, rotations) pair), or None for no smoothing. Calibration keeps its own
             fixed smoothing (:data:`CALIBRATION_SMOOTHING_HZ`; it filters the IMU alike).
+            With ``rotation_aiding`` on, only its position cut-off is used.
+        rotation_aiding: IMU-aided Vicon rotations (``groundtruth.aiding``): the difference
+            between the Vicon attitude and the gyro's dead reckoning is low-passed at this
+            many cycles per pre-integration window (4, the default: 8 Hz for 0.5 s windows)
+            and the gyro supplies the motion above it, so the Vicon's noise goes without
+            the motion. None: the Vicon rotations are low-passed on their own at
+            ``vicon_smoothing_hz``'s rotation cut-off (pipeline version 4).
         max_offset_s: Search range of the IMU-Vicon clock offset [s].
         retime_stamps: Re-time IMU and Vicon stamps on a robust clock fit where the stamps
             support it (``retiming.retime``: removes the driver's arrival jitter).
@@ -324,6 +331,7 @@ class GroundTruthConfig:
     max_iterations: int = 5
     denoise_timescale_s: float = DEFAULT_DENOISE_TIMESCALE_S
     vicon_smoothing_hz: Smoothing = DEFAULT_SMOOTHING_HZ
+    rotation_aiding: float | None = 4.0
     max_offset_s: float = 0.05
     retime_stamps: bool = True
     estimate_clock_drift: bool = True
@@ -359,6 +367,14 @@ class GroundTruthConfig:
         _positive_int(self.max_iterations, "max_iterations", problems)
         _positive(self.denoise_timescale_s, "denoise_timescale_s", "s", problems)
         _positive(self.max_offset_s, "max_offset_s", "s", problems)
+        aiding = self.rotation_aiding
+        not_number = isinstance(aiding, bool) or not isinstance(aiding, (int, float))
+        if aiding is not None and not_number:
+            problems.append(
+                f"rotation_aiding must be cycles per window (e.g. 4.0) or None, not {aiding!r}"
+            )
+        elif aiding is not None:
+            _positive(aiding, "rotation_aiding", "cycles per window", problems)
         _raise(type(self), problems)
 
     @property

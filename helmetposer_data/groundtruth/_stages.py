@@ -22,6 +22,7 @@ from helmetposer_data.groundtruth._model import (
     ROTATION_REFINE_MAX_RAD,
     GroundTruthError,
 )
+from helmetposer_data.groundtruth.aiding import AidedRotations, aided_rotations
 from helmetposer_data.groundtruth.biases import (
     GroundTruthDeltas,
     Linearization,
@@ -309,6 +310,7 @@ class Front:
     calibration_spline: ViconSpline | None = None
     screened_spline: ViconSpline | None = None
     shared: ViconFront | None = None
+    aiding: AidedRotations | None = None
 
     @property
     def clock_prior_s(self) -> float:
@@ -497,9 +499,33 @@ def confirmed(front: Front, calibration: Calibration, config: GroundTruthConfig)
             valid = np.ones(vicon.t.shape, bool) if all_valid is None else all_valid.astype(bool)
             vicon = ViconArrays.of(front.vicon_all, valid=valid & ~screen.inside(vicon.t))
         spline = _fit(front, vicon, config, config.vicon_smoothing_hz)
+        aiding = None
+        if config.rotation_aiding is not None:
+            aiding = _aided(front, vicon, calibration, config)
+            if not aiding.reason:
+                smoothing = (spline.smoothing[0], None)
+                spline = fit_vicon(aiding.vicon, max_gap_s=config.max_gap_s, smoothing=smoothing)
     except InterpolationError as exc:
         raise GroundTruthError(f"{front.where}: {exc}") from exc
-    return replace(front, vicon_rt=vicon, spline=spline, screen=screen)
+    return replace(front, vicon_rt=vicon, spline=spline, screen=screen, aiding=aiding)
+
+
+def _aided(
+    front: Front, vicon: ViconArrays, calibration: Calibration, config: GroundTruthConfig
+) -> AidedRotations:
+    """The confirmed Vicon's rotations aided by this IMU's gyro (``aiding``)."""
+    assert config.rotation_aiding is not None
+    t_imu = calibration.vicon_time(front.imu_clock.t)
+    window_s = config.window_intervals * float(np.median(np.diff(t_imu)))
+    return aided_rotations(
+        vicon,
+        t_imu,
+        front.gyro,
+        front.sample_ok,
+        calibration.R_HI,
+        config.rotation_aiding / window_s,
+        config.max_gap_s,
+    )
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,243 @@
+"""IMU-aided Vicon rotations: the Vicon's attitude noise removed without touching the motion.
+
+A low-pass of the Vicon rotations removes their noise and, with it, the part of the motion
+above the cut-off: on real motion capture (BROAD) and on the twin's heel strikes that
+distortion is the largest error of the gyro labels (docs/GROUNDTRUTH.md, "IMU-aided
+rotations"). Here the low-pass acts on the *difference* between the Vicon attitude and the
+gyro's dead reckoning instead,
+
+    delta(t) = Log(C^T R_WI,vicon(t) R_dr(t)^T)        (world frame, C a constant anchor)
+
+which holds the Vicon's noise, the slow drift of the dead reckoning (its bias) and what the
+gyro gets wrong, but not the motion, which both share. The aided attitude is
+``C Exp(lowpass(delta)) R_dr``: below the cut-off it is the Vicon's, above it the gyro's.
+The cut-off is set in cycles per pre-integration window (``GroundTruthConfig.rotation_aiding``;
+4 by default: 8 Hz for 0.5 s windows), so a window's label draws little of its weight from
+its neighbours' Vicon samples.
+
+The dead reckoning is restarted at every IMU fault (a bad sample, a dropout) and the
+difference is low-passed per stretch between faults and Vicon gaps; its bias is estimated on
+the fly (the median per-interval rate difference, then a least-squares drift fit), so the
+difference stays small (checked: beyond :data:`MAX_DELTA_RAD` the Vicon rotations are left as
+they are and the summary says why).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from helmetposer_data import so3
+from helmetposer_data.groundtruth._model import IMU_GAP_FACTOR
+from helmetposer_data.groundtruth.interpolation import InterpolationError, lowpass
+from helmetposer_data.streams import ViconArrays
+
+__all__ = [
+    "MAX_DELTA_RAD",
+    "MIN_STRETCH_SAMPLES",
+    "AidedRotations",
+    "aided_rotations",
+    "dead_reckoning",
+]
+
+#: A Vicon-vs-gyro difference larger than this [rad] means the frames, clocks or the bias
+#: estimate are wrong: the rotations are then left unaided.
+MAX_DELTA_RAD = 0.3
+#: Stretches with fewer Vicon samples are left unaided (too short to low-pass).
+MIN_STRETCH_SAMPLES = 16
+
+
+@dataclass(frozen=True)
+class AidedRotations:
+    """The Vicon with IMU-aided rotations, and what was done.
+
+    Attributes:
+        vicon: The Vicon samples, ``q_wxyz`` replaced by the aided attitude (world <- helmet)
+            where ``aided``; positions, stamps and ``valid`` unchanged.
+        aided: (M,) samples whose rotation was aided.
+        cutoff_hz: Low-pass cut-off of the Vicon-vs-gyro difference [Hz].
+        bias_gyro: (3,) gyro bias of the dead reckoning [rad/s] (not a label).
+        max_delta_rad: Largest Vicon-vs-gyro difference after the drift fit [rad].
+        n_stretches: Stretches low-passed on their own (between IMU faults and Vicon gaps).
+        reason: Empty when aided; else why the rotations were left as they are.
+    """
+
+    vicon: ViconArrays
+    aided: np.ndarray
+    cutoff_hz: float
+    bias_gyro: np.ndarray
+    max_delta_rad: float
+    n_stretches: int
+    reason: str = ""
+
+    def summary(self) -> dict[str, object]:
+        """JSON-friendly summary (``GroundTruth.report["rotation_aiding"]``)."""
+        return {
+            "applied": not self.reason,
+            "cutoff_hz": round(self.cutoff_hz, 3),
+            "share_aided": round(float(self.aided.mean()) if self.aided.size else 0.0, 4),
+            "bias_gyro_rad_s": [round(float(b), 6) for b in self.bias_gyro],
+            "max_delta_mrad": round(1e3 * self.max_delta_rad, 3),
+            "n_stretches": self.n_stretches,
+            "reason": self.reason,
+        }
+
+
+def dead_reckoning(t: np.ndarray, gyro: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """(N,4) rotations ``R_dr(t_k) = prod_i Exp(((w_i + w_i+1) / 2 - bias) dt_i)``, R_dr(t_0) = I.
+
+    The midpoint rule of the pre-integration (``preintegration``, scheme ``"midpoint"``), as
+    a prefix product in log2(N) vectorised passes.
+    """
+    rate = np.asarray(gyro, np.float64) - np.asarray(bias, np.float64)
+    step = 0.5 * (rate[:-1] + rate[1:]) * np.diff(t)[:, None]
+    q = np.concatenate([[[1.0, 0.0, 0.0, 0.0]], so3.rotvec_to_quat(step)])
+    shift = 1
+    while shift < q.shape[0]:
+        q[shift:] = so3.quat_multiply(q[:-shift], q[shift:])
+        shift *= 2
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _at_times(t_src: np.ndarray, q_src: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    """(M,3,3) rotations of a densely sampled ``q_src`` at ``t_query`` (geodesic between)."""
+    i = np.clip(np.searchsorted(t_src, t_query) - 1, 0, t_src.shape[0] - 2)
+    frac = ((t_query - t_src[i]) / (t_src[i + 1] - t_src[i]))[:, None]
+    R0, R1 = so3.quat_to_matrix(q_src[i]), so3.quat_to_matrix(q_src[i + 1])
+    return np.asarray(R0 @ so3.exp(frac * so3.log(np.swapaxes(R0, 1, 2) @ R1)))
+
+
+def _stretch_ids(
+    t_vicon: np.ndarray, t_imu: np.ndarray, imu_fault: np.ndarray, max_gap_s: float
+) -> np.ndarray:
+    """(M,) stretch number of each Vicon sample: a new one after a Vicon gap or an IMU fault."""
+    faults = t_imu[imu_fault]
+    new = np.zeros(t_vicon.shape[0], bool)
+    new[1:] = np.diff(t_vicon) > max_gap_s
+    if faults.size:
+        # A fault between two Vicon samples starts a new stretch at the later one.
+        before = np.searchsorted(faults, t_vicon[1:], side="right")
+        after = np.searchsorted(faults, t_vicon[:-1], side="left")
+        new[1:] |= before > after
+    return np.cumsum(new)
+
+
+def _imu_faults(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """(N,) samples after which the dead reckoning cannot be trusted (bad sample, dropout)."""
+    dt = np.diff(t)
+    gap = np.zeros(t.shape[0], bool)
+    gap[:-1] = dt > IMU_GAP_FACTOR * np.median(dt)
+    return ~ok | gap
+
+
+def _median_bias(R_v: np.ndarray, q_dr: np.ndarray, t_v: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Gyro bias from the median per-Vicon-interval rate difference (robust start)."""
+    R_d = _at_times(t, q_dr, t_v)
+    dt = np.diff(t_v)[:, None]
+    vicon_rate = so3.log(np.swapaxes(R_v[:-1], 1, 2) @ R_v[1:]) / dt
+    gyro_rate = so3.log(np.swapaxes(R_d[:-1], 1, 2) @ R_d[1:]) / dt
+    return np.asarray(np.median(gyro_rate - vicon_rate, axis=0))
+
+
+def _deltas(R_v: np.ndarray, R_d: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-stretch anchors C (M,3,3) and differences ``Log(C^T R_v R_d^T)`` (M,3)."""
+    first = np.r_[0, np.flatnonzero(np.diff(ids)) + 1]
+    anchor_of = R_v[first] @ np.swapaxes(R_d[first], 1, 2)
+    C = anchor_of[np.searchsorted(first, np.arange(ids.shape[0]), side="right") - 1]
+    delta = so3.log(np.swapaxes(C, 1, 2) @ R_v @ np.swapaxes(R_d, 1, 2))
+    return C, delta
+
+
+def _drift_fit(delta: np.ndarray, R_v: np.ndarray, t_v: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """The bias left in the dead reckoning: ``delta ~ c_s - (int R dt) b`` per stretch s."""
+    dt = np.diff(t_v)[:, None, None]
+    integral = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(0.5 * (R_v[1:] + R_v[:-1]) * dt, 0)])
+    # Frisch-Waugh: the stretch constants out by demeaning both sides per stretch.
+    y, X = delta.copy(), -integral
+    for s in np.unique(ids):
+        sel = ids == s
+        y[sel] -= y[sel].mean(axis=0)
+        X[sel] -= X[sel].mean(axis=0)
+    solution, *_ = np.linalg.lstsq(X.reshape(-1, 3), y.reshape(-1), rcond=None)
+    return np.asarray(solution)
+
+
+def aided_rotations(
+    vicon: ViconArrays,
+    t_imu: np.ndarray,
+    gyro: np.ndarray,
+    imu_ok: np.ndarray,
+    R_HI: np.ndarray,
+    cutoff_hz: float,
+    max_gap_s: float,
+) -> AidedRotations:
+    """The Vicon's rotations low-passed against the gyro's dead reckoning.
+
+    Args:
+        vicon: Re-timed Vicon samples (``valid`` marks those to use; others are kept as is).
+        t_imu: (N,) IMU sample times on the Vicon clock (``Calibration.vicon_time``) [s].
+        gyro: (N,3) measured angular rate in the IMU frame [rad/s].
+        imu_ok: (N,) usable IMU samples (bad ones restart the dead reckoning).
+        R_HI: (3,3) IMU frame in the helmet (Vicon body) frame.
+        cutoff_hz: Low-pass cut-off of the Vicon-vs-gyro difference [Hz].
+        max_gap_s: Vicon gaps longer than this split the stretches.
+
+    Returns:
+        The :class:`AidedRotations`; where the difference cannot be formed or is implausibly
+        large (frames, clocks), the Vicon unchanged with the reason.
+    """
+    t_imu = np.asarray(t_imu, np.float64)
+    ok = np.asarray(imu_ok, bool) & np.isfinite(gyro).all(axis=1)
+    gyro = np.where(ok[:, None], gyro, 0.0)
+    valid = np.ones(vicon.t.shape, bool) if vicon.valid is None else np.asarray(vicon.valid, bool)
+    use = valid & (vicon.t > t_imu[0]) & (vicon.t < t_imu[-1]) & np.isfinite(vicon.q_wxyz).all(1)
+
+    def unaided(reason: str, bias: np.ndarray, delta_max: float) -> AidedRotations:
+        none = np.zeros(vicon.t.shape, bool)
+        return AidedRotations(vicon, none, cutoff_hz, bias, delta_max, 0, reason)
+
+    if use.sum() < MIN_STRETCH_SAMPLES:
+        return unaided("too few Vicon samples inside the IMU span", np.zeros(3), float("nan"))
+    t_v = vicon.t[use]
+    R_v = so3.quat_to_matrix(vicon.q_wxyz[use]) @ R_HI  # world <- IMU, by the Vicon
+    ids = _stretch_ids(t_v, t_imu, _imu_faults(t_imu, ok), max_gap_s)
+    bias = _median_bias(R_v, dead_reckoning(t_imu, gyro, np.zeros(3)), t_v, t_imu)
+    q_dr = dead_reckoning(t_imu, gyro, bias)
+    _, delta = _deltas(R_v, _at_times(t_imu, q_dr, t_v), ids)
+    bias = bias + _drift_fit(delta, R_v, t_v, ids)
+    R_d = _at_times(t_imu, dead_reckoning(t_imu, gyro, bias), t_v)
+    C, delta = _deltas(R_v, R_d, ids)
+    largest = float(np.abs(delta).max())
+    if not largest <= MAX_DELTA_RAD:
+        return unaided(
+            f"the Vicon and the gyro's dead reckoning differ by up to {largest:.2f} rad (more "
+            f"than {MAX_DELTA_RAD} rad): frames, clocks or the IMU disagree with the Vicon",
+            bias,
+            largest,
+        )
+    smooth = delta.copy()
+    aided_use = np.zeros(t_v.shape[0], bool)
+    n_stretches = 0
+    for s in np.unique(ids):
+        sel = np.flatnonzero(ids == s)
+        if sel.size < MIN_STRETCH_SAMPLES:
+            continue
+        try:
+            grid, values = lowpass(t_v[sel], delta[sel], cutoff_hz)
+        except InterpolationError:
+            continue
+        if grid.shape[0] != sel.size or not np.array_equal(grid, t_v[sel]):
+            values = np.stack([np.interp(t_v[sel], grid, values[:, c]) for c in range(3)], 1)
+        smooth[sel] = values
+        aided_use[sel] = True
+        n_stretches += 1
+    R_new = C @ so3.exp(smooth) @ R_d @ R_HI.T  # world <- helmet
+    q = np.array(vicon.q_wxyz, dtype=np.float64, copy=True)
+    rows = np.flatnonzero(use)[aided_use]
+    q[rows] = so3.canonical_sign(so3.matrix_to_quat(R_new[aided_use]))
+    aided = np.zeros(vicon.t.shape, bool)
+    aided[rows] = True
+    return AidedRotations(
+        ViconArrays.of(vicon, q_wxyz=q), aided, cutoff_hz, bias, largest, n_stretches
+    )
