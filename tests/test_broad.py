@@ -32,13 +32,6 @@ ISSUE_COLUMN = {
     "32": (7.6, 0.94),
 }
 MAX_NON_GAP_SHARE = 0.02
-#: Measured shortfalls left open (issue 14), ``python benchmarks/bench_broad.py``.
-KNOWN_SHORT = {
-    "03": "gyro label RMS 8.13 mrad/s against 8.1 (no smoothing, no screening: 8.08). Two parts, "
-    "measured: the 18.5 Hz rotation low-pass (no rotation smoothing: 8.10; no fixed cut-off "
-    "12-24 Hz gets below 8.12) and the calibration fitted on the Vicon without the screen's "
-    "candidate intervals (screen_windows=False: 8.11 / 8.08); every other figure meets the issue",
-}
 
 
 def _rms_norm(diff: np.ndarray) -> float:
@@ -69,15 +62,7 @@ def test_vendored_broad_trial_keeps_its_windows_and_labels() -> None:
     assert label <= ISSUE_COLUMN["03"][0]
 
 
-@pytest.mark.parametrize(
-    "trial",
-    [
-        pytest.param(t, marks=pytest.mark.xfail(strict=True, reason=KNOWN_SHORT[t]))
-        if t in KNOWN_SHORT
-        else t
-        for t in sorted(ISSUE_COLUMN)
-    ],
-)
+@pytest.mark.parametrize("trial", sorted(ISSUE_COLUMN))
 def test_shared_broad_trials_meet_the_issue(trial: str) -> None:
     files = sorted(SHARED.glob(f"{trial}_*.npz"))
     if not files:

@@ -102,11 +102,12 @@ def test_the_shared_front_fits_the_vicon_once_per_recording(
             compute_ground_truth(imu, recorded.vicon, config, vicon_front=front)
         counts.append(len(calls))
     n_imus = len(recorded.imus)
-    # Without sharing every IMU fits the screen's and the calibration's Vicon and its own
-    # "auto" fit; shared, the first two once, and the "auto" fit once per distinct set of
-    # confirmed samples (one here: both IMUs confirm the same intervals).
-    assert counts[0] == 3 * n_imus
-    assert counts[1] == 3
+    # Without sharing every IMU fits the screen's and the calibration's Vicon, its own
+    # "auto" fit and the fit of its gyro-aided rotations; shared, the first two once, the
+    # "auto" fit once per distinct set of confirmed samples (one here: both IMUs confirm the
+    # same intervals), and the aided fit once per IMU (it holds that IMU's gyro).
+    assert counts[0] == 4 * n_imus
+    assert counts[1] == 3 + n_imus
 
 
 def test_the_fused_exponential_and_right_jacobian_are_the_separate_ones() -> None:

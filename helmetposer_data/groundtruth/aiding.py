@@ -97,7 +97,7 @@ def dead_reckoning(t: np.ndarray, gyro: np.ndarray, bias: np.ndarray) -> np.ndar
     while shift < q.shape[0]:
         q[shift:] = so3.quat_multiply(q[:-shift], q[shift:])
         shift *= 2
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+    return np.asarray(q / np.linalg.norm(q, axis=1, keepdims=True))
 
 
 def _at_times(t_src: np.ndarray, q_src: np.ndarray, t_query: np.ndarray) -> np.ndarray:

@@ -1,0 +1,159 @@
+"""IMU-aided Vicon rotations (``groundtruth.aiding``) against a known rotation truth.
+
+The truth: a fast multi-axis rotation (up to ~6 rad/s, 1.3-4.7 Hz, beyond what a low-pass of
+the Vicon rotations at the aided cut-off leaves alone), integrated at 4 kHz; the gyro is its
+body rate plus a constant bias at 200 Hz, the Vicon its attitude at 50 Hz in a helmet frame
+rotated from the IMU's, with white attitude noise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from helmetposer_data import so3
+from helmetposer_data.config import ConfigError, GroundTruthConfig
+from helmetposer_data.groundtruth.aiding import MAX_DELTA_RAD, aided_rotations, dead_reckoning
+from helmetposer_data.groundtruth.interpolation import lowpass
+from helmetposer_data.streams import ViconArrays
+
+BIAS = np.array([0.012, -0.007, 0.004])  # rad/s
+R_HI = Rotation.from_euler("xyz", [10.0, -25.0, 70.0], degrees=True).as_matrix()
+CUTOFF_HZ = 8.0
+
+
+def _rate(t: np.ndarray) -> np.ndarray:
+    """Body rate of the truth [rad/s]: a few head-motion-like tones per axis."""
+    return np.stack(
+        [
+            2.5 * np.sin(2 * np.pi * 1.3 * t) + 1.0 * np.sin(2 * np.pi * 4.7 * t + 0.4),
+            1.8 * np.cos(2 * np.pi * 2.1 * t) + 0.8 * np.sin(2 * np.pi * 3.9 * t),
+            3.0 * np.sin(2 * np.pi * 0.7 * t + 1.0) + 1.2 * np.cos(2 * np.pi * 4.3 * t),
+        ],
+        axis=1,
+    )
+
+
+def _truth(duration: float = 30.0) -> dict[str, np.ndarray]:
+    fine = np.arange(0.0, duration, 1 / 4000)
+    rate = _rate(fine)
+    steps = Rotation.from_rotvec(0.5 * (rate[:-1] + rate[1:]) * np.diff(fine)[:, None])
+    R = np.empty((fine.size, 3, 3))
+    R[0] = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    for i, step in enumerate(steps.as_matrix()):
+        R[i + 1] = R[i] @ step
+    imu = np.arange(0, fine.size, 20)  # 200 Hz
+    vicon = np.arange(10, fine.size - 10, 80)  # 50 Hz, inside the IMU span
+    return {
+        "t_imu": fine[imu],
+        "gyro": rate[imu] + BIAS,
+        "t_vicon": fine[vicon],
+        "R_WI": R[vicon],
+    }
+
+
+def _vicon(truth: dict[str, np.ndarray], noise_rad: float, seed: int = 0) -> ViconArrays:
+    rng = np.random.default_rng(seed)
+    R_WH = truth["R_WI"] @ R_HI.T
+    noisy = R_WH @ so3.exp(rng.normal(scale=noise_rad, size=(R_WH.shape[0], 3)))
+    n = R_WH.shape[0]
+    return ViconArrays(truth["t_vicon"], np.zeros((n, 3)), so3.matrix_to_quat(noisy))
+
+
+def _error_mrad(q_wxyz: np.ndarray, truth: dict[str, np.ndarray]) -> np.ndarray:
+    R = so3.quat_to_matrix(q_wxyz) @ R_HI
+    return 1e3 * np.linalg.norm(so3.log(np.swapaxes(truth["R_WI"], 1, 2) @ R), axis=1)
+
+
+def _aided(truth: dict[str, np.ndarray], vicon: ViconArrays, ok: np.ndarray | None = None):
+    n = truth["t_imu"].size
+    ok = np.ones(n, bool) if ok is None else ok
+    return aided_rotations(vicon, truth["t_imu"], truth["gyro"], ok, R_HI, CUTOFF_HZ, 0.1)
+
+
+def test_dead_reckoning_is_the_sequential_product() -> None:
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.004, 0.006, 1000))
+    gyro = rng.normal(scale=2.0, size=(1000, 3))
+    bias = np.array([0.1, -0.2, 0.05])
+    reference = [Rotation.identity()]
+    for i in range(999):
+        step = 0.5 * (gyro[i] + gyro[i + 1] - 2 * bias) * (t[i + 1] - t[i])
+        reference.append(reference[-1] * Rotation.from_rotvec(step))
+    expected = np.stack([r.as_matrix() for r in reference])
+    got = so3.quat_to_matrix(dead_reckoning(t, gyro, bias))
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+
+
+def test_noise_free_vicon_comes_back_unchanged_where_a_lowpass_would_distort_it() -> None:
+    truth = _truth()
+    vicon = _vicon(truth, 0.0)
+    result = _aided(truth, vicon)
+    assert result.reason == "" and result.aided[5:-5].all()
+    # The aided attitude keeps the motion: what is left is the 200 Hz dead reckoning's own
+    # discretisation above the cut-off (measured at most 0.024 mrad).
+    aided = _error_mrad(result.vicon.q_wxyz, truth)
+    assert aided.max() < 0.05
+    # The same cut-off on the rotations themselves takes far more off this motion (measured
+    # RMS 0.42 mrad, up to 7.4 mrad; aided: RMS 0.002 mrad).
+    q = so3.continuous_sign(vicon.q_wxyz)
+    _, smoothed = lowpass(vicon.t, q, CUTOFF_HZ)
+    smoothed /= np.linalg.norm(smoothed, axis=1, keepdims=True)
+    plain = _error_mrad(smoothed, truth)
+    assert plain.max() > 3.0 and np.sqrt(np.mean(plain**2)) > 50 * np.sqrt(np.mean(aided**2))
+    np.testing.assert_allclose(result.bias_gyro, BIAS, atol=2e-4)
+
+
+def test_the_vicon_noise_above_the_cutoff_goes() -> None:
+    truth = _truth()
+    vicon = _vicon(truth, 2e-3)
+    raw = _error_mrad(vicon.q_wxyz, truth)
+    aided = _error_mrad(_aided(truth, vicon).vicon.q_wxyz, truth)
+    inner = slice(20, -20)  # the filter's edges
+    ratio = np.sqrt(np.mean(aided[inner] ** 2) / np.mean(raw[inner] ** 2))
+    # White noise at 50 Hz through an 8 Hz low-pass keeps about sqrt(8 / 25) = 0.57 of it.
+    assert 0.45 < ratio < 0.7, ratio
+
+
+def test_an_imu_fault_restarts_the_dead_reckoning() -> None:
+    truth = _truth()
+    gyro = truth["gyro"].copy()
+    bad = slice(3000, 3010)  # 50 ms of bad samples, 15 s in
+    gyro[bad] = 7.0  # garbage: integrated, it would rotate the reckoning by 0.35 rad
+    ok = np.ones(gyro.shape[0], bool)
+    ok[bad] = False
+    faulty = {**truth, "gyro": gyro}
+    result = _aided(faulty, _vicon(truth, 0.0), ok)
+    assert result.reason == "" and result.n_stretches == 2
+    error = _error_mrad(result.vicon.q_wxyz, truth)
+    t_bad = truth["t_imu"][bad]
+    far = (truth["t_vicon"] < t_bad[0] - 0.5) | (truth["t_vicon"] > t_bad[-1] + 0.5)
+    assert error[far].max() < 0.05
+
+
+def test_frames_that_disagree_leave_the_rotations_unaided() -> None:
+    truth = _truth()
+    vicon = _vicon(truth, 0.0)
+    wrong = Rotation.from_euler("x", 90, degrees=True).as_matrix() @ R_HI
+    n = truth["t_imu"].size
+    result = aided_rotations(
+        vicon, truth["t_imu"], truth["gyro"], np.ones(n, bool), wrong, CUTOFF_HZ, 0.1
+    )
+    assert result.max_delta_rad > MAX_DELTA_RAD
+    assert "frames, clocks or the IMU" in result.reason
+    assert not result.aided.any()
+    np.testing.assert_array_equal(result.vicon.q_wxyz, vicon.q_wxyz)
+    assert result.summary()["applied"] is False
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, "auto", True])
+def test_rotation_aiding_setting_is_checked(value: object) -> None:
+    with pytest.raises(ConfigError, match="rotation_aiding"):
+        GroundTruthConfig(rotation_aiding=value)  # type: ignore[arg-type]
+
+
+def test_rotation_aiding_enters_the_fingerprint() -> None:
+    assert (
+        GroundTruthConfig().fingerprint() != GroundTruthConfig(rotation_aiding=None).fingerprint()
+    )
