@@ -13,7 +13,14 @@ per window), every other setting at its default:
   recording and its noise-only variant, label RMS against the delivered truth
   (``synthetic.labels.delivered_truth``): gyro [mrad/s], acc [m/s^2].
 
+- ``--leakage``: how much of a window's label weight lies outside the window at each
+  setting (0.5 s windows, 50 Hz Vicon): the label responds to a rate error at time s through
+  ``h(T - s) - h(-s)``, h the low-pass's step response on the Vicon's grid; the share of
+  ``|h(T - s) - h(-s)|`` outside [0, T]. No setting gets below the Vicon sampling's own
+  share (a step between two 50 Hz samples), printed as ``none``.
+
 Usage:
+    python benchmarks/bench_aiding.py --leakage
     python benchmarks/bench_aiding.py --broad --euroc --twin [--settings none 2 3 4 6]
         [--sequences A_w A_r A_c] [--duration 120] [--seed 0]
 """
@@ -121,6 +128,22 @@ def twin(settings: list[float | None], sequences: list[str], duration: float, se
                     print(f"{stem:12} {imu:9} " + " ".join(f"{c:>16}" for c in cells), flush=True)
 
 
+def leakage(settings: list[float | None], window_s: float = 0.5, vicon_hz: float = 50.0) -> None:
+    from helmetposer_data.groundtruth.interpolation import lowpass
+
+    t = np.arange(-10.0, 10.0, 1.0 / vicon_hz)
+    s = np.arange(-2.0, 2.0 + window_s, 1e-3)
+    inside = (s >= 0) & (s <= window_s)
+    print(f"label weight outside its window ({window_s} s windows, {vicon_hz:.0f} Hz Vicon)")
+    for aiding in settings:
+        step = (t >= 0).astype(float)
+        h = step if aiding is None else lowpass(t, step, aiding / window_s)[1]
+        weight = np.abs(np.interp(window_s - s, t, h) - np.interp(-s, t, h))
+        share = weight[~inside].sum() / weight.sum()
+        cutoff = "" if aiding is None else f" ({aiding / window_s:.0f} Hz)"
+        print(f"  rotation_aiding={aiding!s:5}{cutoff:8} {100 * share:5.1f} %")
+
+
 def _setting(text: str) -> float | None:
     return None if text.lower() == "none" else float(text)
 
@@ -130,13 +153,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--broad", action="store_true")
     parser.add_argument("--euroc", action="store_true")
     parser.add_argument("--twin", action="store_true")
+    parser.add_argument("--leakage", action="store_true")
     parser.add_argument("--settings", nargs="+", type=_setting, default=[None, 2.0, 3.0, 4.0, 6.0])
     parser.add_argument("--sequences", nargs="+", default=["A_w", "A_r", "A_c"])
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    if not (args.broad or args.euroc or args.twin):
-        parser.error("choose at least one of --broad, --euroc, --twin")
+    if not (args.broad or args.euroc or args.twin or args.leakage):
+        parser.error("choose at least one of --broad, --euroc, --twin, --leakage")
+    if args.leakage:
+        leakage(args.settings)
     if args.broad:
         broad(args.settings)
     if args.euroc:

@@ -134,10 +134,10 @@ def run_speed(args) -> str:
     gravity = synthetic.load_truth(paths.truth).gravity
     config = GroundTruthConfig(gravity=gravity)
     # Interleaved repetitions, so that a change of machine load hits all three alike.
-    whole, cal_times, rest, plain, pair = [], [], [], [], []
+    whole, cal_times, rest, plain, pair, pair_unaided = [], [], [], [], [], []
     plain_config = replace(config, **PLAIN)
 
-    def both_imus() -> None:
+    def both_imus(config: GroundTruthConfig = config) -> None:
         """Both IMUs of the sequence as prepare computes them: the Vicon's work shared."""
         shared = vicon_front(vicon, config)
         for other in recording.imus.values():
@@ -151,6 +151,7 @@ def run_speed(args) -> str:
         cal_times.append(sec)
         rest.append(best_of(1, compute_ground_truth, imu, vicon, config, cal)[0])
         pair.append(best_of(1, both_imus)[0])
+        pair_unaided.append(best_of(1, both_imus, replace(config, rotation_aiding=None))[0])
     t_whole, t_cal, t_rest = min(whole), min(cal_times), min(rest)
     n_passes = int(gt.biases.n_iter[gt.valid].max())  # zero bias + re-integrations
 
@@ -173,6 +174,11 @@ def run_speed(args) -> str:
         ("**whole pipeline** (compute_ground_truth)", t_whole, ""),
         ("whole pipeline, issue-10 steps off (version 1)", min(plain), ""),
         ("**both IMUs of the sequence**, Vicon front shared (prepare)", min(pair), "< 1 s"),
+        (
+            "both IMUs, rotation_aiding=None (version 4)",
+            min(pair_unaided),
+            f"aided {min(pair) / min(pair_unaided):.2f}x",
+        ),
         ("pre-integration pass, ours midpoint", t_ours_mid, "1.0x"),
         ("pre-integration pass, ours euler", t_ours_eul, f"{t_ours_mid / t_ours_eul:.2f}x"),
         ("(a) gtsam per-window loop (euler)", t_gtsam, f"ours {t_gtsam / t_ours_eul:.1f}x faster"),
