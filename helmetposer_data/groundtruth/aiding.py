@@ -46,6 +46,8 @@ __all__ = [
 MAX_DELTA_RAD = 0.3
 #: Stretches with fewer Vicon samples are left unaided (too short to low-pass).
 MIN_STRETCH_SAMPLES = 16
+#: Steps per block of the dead reckoning's prefix product.
+_BLOCK = 64
 
 
 @dataclass(frozen=True)
@@ -88,24 +90,43 @@ def dead_reckoning(t: np.ndarray, gyro: np.ndarray, bias: np.ndarray) -> np.ndar
     """(N,4) rotations ``R_dr(t_k) = prod_i Exp(((w_i + w_i+1) / 2 - bias) dt_i)``, R_dr(t_0) = I.
 
     The midpoint rule of the pre-integration (``preintegration``, scheme ``"midpoint"``), as
-    a prefix product in log2(N) vectorised passes.
+    a blocked prefix product: within blocks of :data:`_BLOCK` steps side by side, then the
+    blocks' running products (log2 passes).
     """
     rate = np.asarray(gyro, np.float64) - np.asarray(bias, np.float64)
     step = 0.5 * (rate[:-1] + rate[1:]) * np.diff(t)[:, None]
     q = np.concatenate([[[1.0, 0.0, 0.0, 0.0]], so3.rotvec_to_quat(step)])
+    n = q.shape[0]
+    n_blocks = -(-n // _BLOCK)
+    padded = np.zeros((n_blocks * _BLOCK, 4))
+    padded[:, 0] = 1.0
+    padded[:n] = q
+    blocks = padded.reshape(n_blocks, _BLOCK, 4).transpose(1, 0, 2).copy()  # (B, blocks, 4)
+    for i in range(1, _BLOCK):
+        blocks[i] = so3.quat_multiply(blocks[i - 1], blocks[i])
+    # The running product of the block totals (exclusive), in log2(blocks) passes.
+    prefix = np.concatenate([[[1.0, 0.0, 0.0, 0.0]], blocks[-1, :-1]])
     shift = 1
-    while shift < q.shape[0]:
-        q[shift:] = so3.quat_multiply(q[:-shift], q[shift:])
+    while shift < n_blocks:
+        prefix[shift:] = so3.quat_multiply(prefix[:-shift], prefix[shift:])
         shift *= 2
-    return np.asarray(q / np.linalg.norm(q, axis=1, keepdims=True))
+    out = so3.quat_multiply(prefix[None], blocks).transpose(1, 0, 2).reshape(-1, 4)[:n]
+    return np.asarray(out / np.linalg.norm(out, axis=1, keepdims=True))
 
 
 def _at_times(t_src: np.ndarray, q_src: np.ndarray, t_query: np.ndarray) -> np.ndarray:
-    """(M,3,3) rotations of a densely sampled ``q_src`` at ``t_query`` (geodesic between)."""
+    """(M,3,3) rotations of a densely sampled ``q_src`` at ``t_query``.
+
+    Normalised linear interpolation between neighbouring samples: between 200 Hz samples the
+    rotation turns by at most a few 10 mrad, where it differs from the geodesic by far less
+    than 1 urad.
+    """
     i = np.clip(np.searchsorted(t_src, t_query) - 1, 0, t_src.shape[0] - 2)
     frac = ((t_query - t_src[i]) / (t_src[i + 1] - t_src[i]))[:, None]
-    R0, R1 = so3.quat_to_matrix(q_src[i]), so3.quat_to_matrix(q_src[i + 1])
-    return np.asarray(R0 @ so3.exp(frac * so3.log(np.swapaxes(R0, 1, 2) @ R1)))
+    q0, q1 = q_src[i], q_src[i + 1]
+    q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
+    q = (1.0 - frac) * q0 + frac * q1
+    return so3.quat_to_matrix(q / np.linalg.norm(q, axis=1, keepdims=True))
 
 
 def _stretch_ids(
@@ -149,8 +170,14 @@ def _deltas(R_v: np.ndarray, R_d: np.ndarray, ids: np.ndarray) -> tuple[np.ndarr
     return C, delta
 
 
-def _drift_fit(delta: np.ndarray, R_v: np.ndarray, t_v: np.ndarray, ids: np.ndarray) -> np.ndarray:
-    """The bias left in the dead reckoning: ``delta ~ c_s - (int R dt) b`` per stretch s."""
+def _drift_fit(
+    delta: np.ndarray, R_v: np.ndarray, t_v: np.ndarray, ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The bias b left in the dead reckoning, ``delta ~ c_s - I b`` per stretch s, and I.
+
+    ``I(t) = int R_WI dt`` (M,3,3): a bias b turns the reckoning by ``Exp(-I b)`` in the
+    world frame (first order).
+    """
     dt = np.diff(t_v)[:, None, None]
     integral = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(0.5 * (R_v[1:] + R_v[:-1]) * dt, 0)])
     # Frisch-Waugh: the stretch constants out by demeaning both sides per stretch.
@@ -160,7 +187,7 @@ def _drift_fit(delta: np.ndarray, R_v: np.ndarray, t_v: np.ndarray, ids: np.ndar
         y[sel] -= y[sel].mean(axis=0)
         X[sel] -= X[sel].mean(axis=0)
     solution, *_ = np.linalg.lstsq(X.reshape(-1, 3), y.reshape(-1), rcond=None)
-    return np.asarray(solution)
+    return np.asarray(solution), integral
 
 
 def aided_rotations(
@@ -203,10 +230,13 @@ def aided_rotations(
     R_v = so3.quat_to_matrix(vicon.q_wxyz[use]) @ R_HI  # world <- IMU, by the Vicon
     ids = _stretch_ids(t_v, t_imu, _imu_faults(t_imu, ok), max_gap_s)
     bias = _median_bias(R_v, dead_reckoning(t_imu, gyro, np.zeros(3)), t_v, t_imu)
-    q_dr = dead_reckoning(t_imu, gyro, bias)
-    _, delta = _deltas(R_v, _at_times(t_imu, q_dr, t_v), ids)
-    bias = bias + _drift_fit(delta, R_v, t_v, ids)
     R_d = _at_times(t_imu, dead_reckoning(t_imu, gyro, bias), t_v)
+    _, delta = _deltas(R_v, R_d, ids)
+    left, integral = _drift_fit(delta, R_v, t_v, ids)
+    bias = bias + left
+    # The reckoning at the refined bias without integrating again: what is left of it is
+    # second order and smooth, which the low-pass keeps.
+    R_d = so3.exp(-np.einsum("kij,j->ki", integral, left)) @ R_d
     C, delta = _deltas(R_v, R_d, ids)
     largest = float(np.abs(delta).max())
     if not largest <= MAX_DELTA_RAD:
