@@ -31,6 +31,7 @@ __all__ = [
     "quat_multiply",
     "quat_rotate",
     "quat_to_matrix",
+    "quat_to_rotvec",
     "right_jacobian",
     "rotvec_to_quat",
     "skew",
@@ -341,10 +342,32 @@ def rotvec_to_quat(rotvec: np.ndarray) -> np.ndarray:
     return np.concatenate([np.cos(half), rv * scale], axis=-1)
 
 
+def quat_to_rotvec(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation vectors of unit quaternions (either sign), angle in [0, pi]; NaN if non-finite.
+
+    ``2 atan2(|v|, w)`` of the quaternion with ``w >= 0``: accurate near 0 and near pi.
+
+    Args:
+        q_wxyz: (..., 4) unit quaternions.
+
+    Returns:
+        (..., 3) rotation vectors [rad].
+    """
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    q = np.where(q[..., :1] < 0, -q, q)
+    w = q[..., :1]
+    v = q[..., 1:]
+    norm_v = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(norm_v, w)
+    small = norm_v < SMALL_ANGLE
+    scale = np.where(small, 2.0 / np.where(w == 0, 1.0, w), angle / np.where(small, 1.0, norm_v))
+    return np.asarray(v * scale)
+
+
 def log(matrix: np.ndarray) -> np.ndarray:
     """Rotation vectors of rotation matrices: ``Log(R)``, angle in [0, pi]; NaN if non-finite.
 
-    Computed through the quaternion (``2 atan2(|v|, w)``), accurate near 0 and near pi.
+    Computed through the quaternion (:func:`quat_to_rotvec`), accurate near 0 and near pi.
 
     Args:
         matrix: (..., 3, 3) rotation matrices.
@@ -352,14 +375,7 @@ def log(matrix: np.ndarray) -> np.ndarray:
     Returns:
         (..., 3) rotation vectors [rad].
     """
-    q = matrix_to_quat(matrix)
-    w = q[..., :1]
-    v = q[..., 1:]
-    norm_v = np.linalg.norm(v, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(norm_v, w)
-    small = norm_v < SMALL_ANGLE
-    scale = np.where(small, 2.0 / np.where(w == 0, 1.0, w), angle / np.where(small, 1.0, norm_v))
-    return v * scale
+    return quat_to_rotvec(matrix_to_quat(matrix))
 
 
 def euler_zyx_to_matrix(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:

@@ -37,6 +37,16 @@ def test_exp_log_match_scipy(rotations):
     np.testing.assert_allclose(logged[inside], rv[inside], atol=1e-10)
 
 
+def test_quat_to_rotvec_matches_scipy_for_either_sign(rotations):
+    rv = rotations.as_rotvec()
+    q = np.roll(rotations.as_quat(), 1, axis=1)  # scipy is scalar-last
+    inside = np.linalg.norm(rv, axis=1) < np.pi - 1e-2
+    for sign in (1.0, -1.0):
+        got = so3.quat_to_rotvec(sign * q)
+        np.testing.assert_allclose(got[inside], rv[inside], atol=1e-10)
+        assert (np.linalg.norm(got, axis=1) <= np.pi + 1e-12).all()
+
+
 def test_rotvec_to_quat_and_product_match_scipy(rotations):
     rv = rotations.as_rotvec()
     np.testing.assert_allclose(

@@ -115,7 +115,7 @@ def dead_reckoning(t: np.ndarray, gyro: np.ndarray, bias: np.ndarray) -> np.ndar
 
 
 def _at_times(t_src: np.ndarray, q_src: np.ndarray, t_query: np.ndarray) -> np.ndarray:
-    """(M,3,3) rotations of a densely sampled ``q_src`` at ``t_query``.
+    """(M,4) rotations of a densely sampled ``q_src`` (N,4) at ``t_query``.
 
     Normalised linear interpolation between neighbouring samples: between 200 Hz samples the
     rotation turns by at most a few 10 mrad, where it differs from the geodesic by far less
@@ -126,7 +126,7 @@ def _at_times(t_src: np.ndarray, q_src: np.ndarray, t_query: np.ndarray) -> np.n
     q0, q1 = q_src[i], q_src[i + 1]
     q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
     q = (1.0 - frac) * q0 + frac * q1
-    return so3.quat_to_matrix(q / np.linalg.norm(q, axis=1, keepdims=True))
+    return np.asarray(q / np.linalg.norm(q, axis=1, keepdims=True))
 
 
 def _stretch_ids(
@@ -152,22 +152,26 @@ def _imu_faults(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return ~ok | gap
 
 
-def _median_bias(R_v: np.ndarray, q_dr: np.ndarray, t_v: np.ndarray, t: np.ndarray) -> np.ndarray:
+def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` of unit quaternions."""
+    return so3.quat_multiply(so3.quat_conjugate(a), b)
+
+
+def _median_bias(q_v: np.ndarray, q_d: np.ndarray, t_v: np.ndarray) -> np.ndarray:
     """Gyro bias from the median per-Vicon-interval rate difference (robust start)."""
-    R_d = _at_times(t, q_dr, t_v)
     dt = np.diff(t_v)[:, None]
-    vicon_rate = so3.log(np.swapaxes(R_v[:-1], 1, 2) @ R_v[1:]) / dt
-    gyro_rate = so3.log(np.swapaxes(R_d[:-1], 1, 2) @ R_d[1:]) / dt
+    vicon_rate = so3.quat_to_rotvec(_relative(q_v[:-1], q_v[1:])) / dt
+    gyro_rate = so3.quat_to_rotvec(_relative(q_d[:-1], q_d[1:])) / dt
     return np.asarray(np.median(gyro_rate - vicon_rate, axis=0))
 
 
-def _deltas(R_v: np.ndarray, R_d: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-stretch anchors C (M,3,3) and differences ``Log(C^T R_v R_d^T)`` (M,3)."""
+def _deltas(q_v: np.ndarray, q_d: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-stretch anchors C (M,4) and differences ``Log(C^-1 q_v q_d^-1)`` (M,3)."""
     first = np.r_[0, np.flatnonzero(np.diff(ids)) + 1]
-    anchor_of = R_v[first] @ np.swapaxes(R_d[first], 1, 2)
+    anchor_of = so3.quat_multiply(q_v[first], so3.quat_conjugate(q_d[first]))
     C = anchor_of[np.searchsorted(first, np.arange(ids.shape[0]), side="right") - 1]
-    delta = so3.log(np.swapaxes(C, 1, 2) @ R_v @ np.swapaxes(R_d, 1, 2))
-    return C, delta
+    inner = so3.quat_multiply(q_v, so3.quat_conjugate(q_d))
+    return C, so3.quat_to_rotvec(_relative(C, inner))
 
 
 def _drift_fit(
@@ -227,17 +231,18 @@ def aided_rotations(
     if use.sum() < MIN_STRETCH_SAMPLES:
         return unaided("too few Vicon samples inside the IMU span", np.zeros(3), float("nan"))
     t_v = vicon.t[use]
-    R_v = so3.quat_to_matrix(vicon.q_wxyz[use]) @ R_HI  # world <- IMU, by the Vicon
+    q_HI = so3.matrix_to_quat(R_HI)
+    q_v = so3.quat_multiply(vicon.q_wxyz[use], q_HI)  # world <- IMU, by the Vicon
     ids = _stretch_ids(t_v, t_imu, _imu_faults(t_imu, ok), max_gap_s)
-    bias = _median_bias(R_v, dead_reckoning(t_imu, gyro, np.zeros(3)), t_v, t_imu)
-    R_d = _at_times(t_imu, dead_reckoning(t_imu, gyro, bias), t_v)
-    _, delta = _deltas(R_v, R_d, ids)
-    left, integral = _drift_fit(delta, R_v, t_v, ids)
+    bias = _median_bias(q_v, _at_times(t_imu, dead_reckoning(t_imu, gyro, np.zeros(3)), t_v), t_v)
+    q_d = _at_times(t_imu, dead_reckoning(t_imu, gyro, bias), t_v)
+    _, delta = _deltas(q_v, q_d, ids)
+    left, integral = _drift_fit(delta, so3.quat_to_matrix(q_v), t_v, ids)
     bias = bias + left
     # The reckoning at the refined bias without integrating again: what is left of it is
     # second order and smooth, which the low-pass keeps.
-    R_d = so3.exp(-np.einsum("kij,j->ki", integral, left)) @ R_d
-    C, delta = _deltas(R_v, R_d, ids)
+    q_d = so3.quat_multiply(so3.rotvec_to_quat(-np.einsum("kij,j->ki", integral, left)), q_d)
+    C, delta = _deltas(q_v, q_d, ids)
     largest = float(np.abs(delta).max())
     if not largest <= MAX_DELTA_RAD:
         return unaided(
@@ -262,10 +267,12 @@ def aided_rotations(
         smooth[sel] = values
         aided_use[sel] = True
         n_stretches += 1
-    R_new = C @ so3.exp(smooth) @ R_d @ R_HI.T  # world <- helmet
+    sel = aided_use
+    q_new = so3.quat_multiply(C[sel], so3.rotvec_to_quat(smooth[sel]))
+    q_new = so3.quat_multiply(so3.quat_multiply(q_new, q_d[sel]), so3.quat_conjugate(q_HI))
     q = np.array(vicon.q_wxyz, dtype=np.float64, copy=True)
-    rows = np.flatnonzero(use)[aided_use]
-    q[rows] = so3.canonical_sign(so3.matrix_to_quat(R_new[aided_use]))
+    rows = np.flatnonzero(use)[sel]
+    q[rows] = so3.canonical_sign(q_new / np.linalg.norm(q_new, axis=1, keepdims=True))
     aided = np.zeros(vicon.t.shape, bool)
     aided[rows] = True
     return AidedRotations(
