@@ -1,8 +1,9 @@
-"""IMU-aided Vicon rotations (``GroundTruthConfig.rotation_aiding``): real data and the twin.
+"""IMU-aided Vicon (``GroundTruthConfig.vicon_aiding``): real data and the twin.
 
-For each setting of ``rotation_aiding`` (None: the Vicon rotations low-passed on their own,
-pipeline version 4; a number: the Vicon-vs-gyro difference low-passed at that many cycles
-per window), every other setting at its default:
+For each setting of ``vicon_aiding`` (``none``: the Vicon low-passed on its own, pipeline
+version 4; a number: the Vicon-vs-IMU differences of positions and rotations low-passed at
+that many cycles per window; ``P,R``: positions and rotations apart, ``none`` for one of
+them), every other setting at its default:
 
 - ``--broad``: the six shared BROAD trials (gravity 9.81), per-window gyro label RMS and the
   denoised track's against the rest-phase gyro (``tests/support/broad.py``) [mrad/s], and
@@ -21,7 +22,7 @@ per window), every other setting at its default:
 
 Usage:
     python benchmarks/bench_aiding.py --leakage
-    python benchmarks/bench_aiding.py --broad --euroc --twin [--settings none 2 3 4 6]
+    python benchmarks/bench_aiding.py --broad --euroc --twin [--settings none 2 4 none,2 2,none]
         [--sequences A_w A_r A_c] [--duration 120] [--seed 0]
 """
 
@@ -56,15 +57,24 @@ def _rms(diff: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
 
 
-def _config(aiding: float | None, gravity: float) -> GroundTruthConfig:
-    return GroundTruthConfig(gravity=gravity, rotation_aiding=aiding)
+Setting = float | tuple[float | None, float | None] | None
 
 
-def broad(settings: list[float | None]) -> None:
+def _config(aiding: Setting, gravity: float) -> GroundTruthConfig:
+    return GroundTruthConfig(gravity=gravity, vicon_aiding=aiding)
+
+
+def _name(aiding: Setting) -> str:
+    if isinstance(aiding, tuple):
+        return ",".join("none" if v is None else f"{v:g}" for v in aiding)
+    return "none" if aiding is None else f"{aiding:g}"
+
+
+def broad(settings: list[Setting]) -> None:
     from tests.support.broad import BROAD_GRAVITY, load_broad
 
     print("BROAD: gyro label RMS / denoised RMS vs the rest bias [mrad/s], non-gap invalid [%]")
-    print("trial column " + " ".join(f"{s!s:>22}" for s in settings))
+    print("trial column " + " ".join(f"{_name(s):>22}" for s in settings))
     for path in sorted(BROAD.glob("*.npz")):
         rec = load_broad(path)
         cells = []
@@ -78,7 +88,7 @@ def broad(settings: list[float | None]) -> None:
         print(f"{rec.trial:5} {COLUMN[rec.trial]:6.1f} " + " ".join(f"{c:>22}" for c in cells))
 
 
-def euroc(settings: list[float | None]) -> None:
+def euroc(settings: list[Setting]) -> None:
     from tests.test_groundtruth import _euroc_streams
 
     imu, vicon, state = _euroc_streams()
@@ -95,15 +105,15 @@ def euroc(settings: list[float | None]) -> None:
             gyro = 1e3 * _rms(gt.biases.bias_gyro[v] - ref[v, :3])
             acc = _rms(gt.biases.bias_acc[v] - ref[v, 3:])
             cells.append(f"{gyro:.3f} / {acc:.4f}")
-        print(f"  rotation_aiding={aiding!s:5} " + " | ".join(cells))
+        print(f"  vicon_aiding={_name(aiding):9} " + " | ".join(cells))
 
 
-def twin(settings: list[float | None], sequences: list[str], duration: float, seed: int) -> None:
+def twin(settings: list[Setting], sequences: list[str], duration: float, seed: int) -> None:
     print(
         f"\ntwin ({duration:.0f} s, seed {seed}): label RMS vs the delivered truth, "
         "gyro [mrad/s] / acc [m/s^2]"
     )
-    print(f"{'recording':12} {'imu':9} " + " ".join(f"{s!s:>16}" for s in settings))
+    print(f"{'recording':12} {'imu':9} " + " ".join(f"{_name(s):>16}" for s in settings))
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         for seq in sequences:
@@ -128,7 +138,7 @@ def twin(settings: list[float | None], sequences: list[str], duration: float, se
                     print(f"{stem:12} {imu:9} " + " ".join(f"{c:>16}" for c in cells), flush=True)
 
 
-def leakage(settings: list[float | None], window_s: float = 0.5, vicon_hz: float = 50.0) -> None:
+def leakage(settings: list[Setting], window_s: float = 0.5, vicon_hz: float = 50.0) -> None:
     from helmetposer_data.groundtruth.interpolation import lowpass
 
     t = np.arange(-10.0, 10.0, 1.0 / vicon_hz)
@@ -136,16 +146,23 @@ def leakage(settings: list[float | None], window_s: float = 0.5, vicon_hz: float
     inside = (s >= 0) & (s <= window_s)
     print(f"label weight outside its window ({window_s} s windows, {vicon_hz:.0f} Hz Vicon)")
     for aiding in settings:
+        cycles = aiding[1] if isinstance(aiding, tuple) else aiding
         step = (t >= 0).astype(float)
-        h = step if aiding is None else lowpass(t, step, aiding / window_s)[1]
+        h = step if cycles is None else lowpass(t, step, cycles / window_s)[1]
         weight = np.abs(np.interp(window_s - s, t, h) - np.interp(-s, t, h))
         share = weight[~inside].sum() / weight.sum()
-        cutoff = "" if aiding is None else f" ({aiding / window_s:.0f} Hz)"
-        print(f"  rotation_aiding={aiding!s:5}{cutoff:8} {100 * share:5.1f} %")
+        cutoff = "" if cycles is None else f" ({cycles / window_s:.0f} Hz)"
+        print(f"  {_name(cycles):5} cycles{cutoff:8} {100 * share:5.1f} %")
 
 
-def _setting(text: str) -> float | None:
-    return None if text.lower() == "none" else float(text)
+def _setting(text: str) -> Setting:
+    def one(part: str) -> float | None:
+        return None if part.lower() == "none" else float(part)
+
+    if "," in text:
+        position, rotation = text.split(",")
+        return (one(position), one(rotation))
+    return one(text)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -154,7 +171,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--euroc", action="store_true")
     parser.add_argument("--twin", action="store_true")
     parser.add_argument("--leakage", action="store_true")
-    parser.add_argument("--settings", nargs="+", type=_setting, default=[None, 2.0, 3.0, 4.0, 6.0])
+    parser.add_argument(
+        "--settings",
+        nargs="+",
+        type=_setting,
+        default=[None, (None, 4.0), (None, 2.0), (2.0, None), 1.5, 2.0, 3.0, 4.0],
+    )
     parser.add_argument("--sequences", nargs="+", default=["A_w", "A_r", "A_c"])
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--seed", type=int, default=0)

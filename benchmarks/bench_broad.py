@@ -10,7 +10,7 @@ Usage:
     python benchmarks/bench_broad.py [--set key=value ...]   (e.g. --set vicon_smoothing_hz=None)
 
 Issue 14's right-hand column (no smoothing, no screening; main a2451b2 had no aiding) is
-``--set rotation_aiding=None --set vicon_smoothing_hz=None --set screen_windows=False``.
+``--set vicon_aiding=None --set vicon_smoothing_hz=None --set screen_windows=False``.
 """
 
 from __future__ import annotations
@@ -55,9 +55,11 @@ def row(path: Path, config: GroundTruthConfig) -> str:
     label = 1e3 * rms_norm(gt.biases.bias_gyro[gt.valid] - rec.rest_bias_gyro)
     denoised = 1e3 * rms_norm(gt.bias_gyro_denoised[gt.valid] - rec.rest_bias_gyro)
     cut = gt.report.get("vicon_smoothing_hz", "")
-    aiding = gt.report.get("rotation_aiding", {})
-    if isinstance(aiding, dict) and aiding.get("applied"):
-        cut = f"{cut}, rotations aided at {aiding['cutoff_hz']:.1f}"
+    aiding = gt.report.get("vicon_aiding", {})
+    for kind in ("positions", "rotations"):
+        done = aiding.get(kind, {}) if isinstance(aiding, dict) else {}
+        if done.get("applied"):
+            cut = f"{cut}, {kind} aided at {done['cutoff_hz']:.1f}"
     return (
         f"| {rec.name} | kept | {reasons} | {100 * non_gap / k:.1f} % of {k} | {label:.2f} | "
         f"{denoised:.2f} | {cut} | {seconds:.2f} |"

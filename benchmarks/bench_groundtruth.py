@@ -151,7 +151,7 @@ def run_speed(args) -> str:
         cal_times.append(sec)
         rest.append(best_of(1, compute_ground_truth, imu, vicon, config, cal)[0])
         pair.append(best_of(1, both_imus)[0])
-        pair_unaided.append(best_of(1, both_imus, replace(config, rotation_aiding=None))[0])
+        pair_unaided.append(best_of(1, both_imus, replace(config, vicon_aiding=None))[0])
     t_whole, t_cal, t_rest = min(whole), min(cal_times), min(rest)
     n_passes = int(gt.biases.n_iter[gt.valid].max())  # zero bias + re-integrations
 
@@ -175,7 +175,7 @@ def run_speed(args) -> str:
         ("whole pipeline, issue-10 steps off (version 1)", min(plain), ""),
         ("**both IMUs of the sequence**, Vicon front shared (prepare)", min(pair), "< 1 s"),
         (
-            "both IMUs, rotation_aiding=None (version 4)",
+            "both IMUs, vicon_aiding=None (version 4)",
             min(pair_unaided),
             f"aided {min(pair) / min(pair_unaided):.2f}x",
         ),

@@ -7,7 +7,7 @@ feature: it patches two private stages of the pipeline (``_stages.samples_of`` a
 fit with their own (position, attitude) cut-offs while gamma (the gyro labels) keeps the
 ``"auto"`` fit, and it replaces ``interpolation.adaptive_cutoffs`` for the fixed rotation
 cut-offs. If a refactor renames those stages this script fails loudly (AttributeError).
-Every run sets ``rotation_aiding=None`` (pipeline version 4): the experiment predates the
+Every run sets ``vicon_aiding=None`` (pipeline version 4): the experiment predates the
 IMU-aided rotations and studies the plain rotation low-pass they replaced.
 
 Parts (each prints one table):
@@ -138,7 +138,7 @@ def euroc_table() -> None:
         ('"auto", default tilt', "auto", True),
     ]
     for label, positions, tilt in rows:
-        config = GroundTruthConfig(rotation_aiding=None, gravity=9.81, estimate_tilt=tilt)
+        config = GroundTruthConfig(vicon_aiding=None, gravity=9.81, estimate_tilt=tilt)
         cells = []
         for attitude in attitudes:
 
@@ -186,7 +186,7 @@ def twin_table(seed: int, duration: float) -> None:
             with accel_labels_from(None if cap is None else rule):
                 for seq in seqs:
                     bag, truth = data[seq]
-                    config = GroundTruthConfig(rotation_aiding=None, gravity=truth.gravity)
+                    config = GroundTruthConfig(vicon_aiding=None, gravity=truth.gravity)
                     row = bench_twin_motion.run_one(bag, truth, "livox", config)
                     cells.append(f"{row.acc_rms:.4f}")
             print(f"| {label} | " + " | ".join(cells) + " |")
@@ -206,7 +206,7 @@ def broad_gyro(config: GroundTruthConfig, names: tuple[str, ...] = ()) -> dict[s
 
 
 def broad_table() -> None:
-    config = GroundTruthConfig(rotation_aiding=None, gravity=BROAD_GRAVITY)
+    config = GroundTruthConfig(vicon_aiding=None, gravity=BROAD_GRAVITY)
     print('\n## BROAD: gyro label RMS vs the rest bias [mrad/s], positions "auto"\n')
     rows: list[tuple[str, dict[str, float]]] = []
     for hz in (12.0, 16.0, 18.0, 20.0, 24.0, None):
@@ -230,7 +230,7 @@ def broad_03_table() -> None:
     for smoothing in smoothings:
         for screen in (True, False):
             config = GroundTruthConfig(
-                rotation_aiding=None,
+                vicon_aiding=None,
                 gravity=BROAD_GRAVITY,
                 vicon_smoothing_hz=smoothing,
                 screen_windows=screen,

@@ -54,6 +54,7 @@ from helmetposer_data.registry import DEFAULT_GRAVITY
 
 __all__ = [
     "CALIBRATION_SMOOTHING_HZ",
+    "DEFAULT_AIDING",
     "DEFAULT_DENOISE_TIMESCALE_S",
     "DEFAULT_SMOOTHING_HZ",
     "DEPRECATED_LABELS",
@@ -69,6 +70,7 @@ __all__ = [
     "SAMPLE_KINDS",
     "SCHEMES",
     "TARGETS",
+    "Aiding",
     "ConfigError",
     "Frame",
     "GroundTruthConfig",
@@ -81,6 +83,7 @@ __all__ = [
     "Scheme",
     "Smoothing",
     "Target",
+    "aiding_cycles",
     "migrate_settings_file",
     "read_settings_file",
     "sample_kind",
@@ -114,6 +117,40 @@ Smoothing = float | tuple[float | None, float | None] | Literal["auto"] | None
 #: Default Vicon smoothing of the ground truth: ``"auto"``, chosen on real motion capture
 #: (BROAD, EuRoC V1_02) and the twin (docs/GROUNDTRUTH.md, "Real motion capture").
 DEFAULT_SMOOTHING_HZ: Smoothing = "auto"
+
+#: IMU-aided Vicon smoothing (``groundtruth.aiding``), in cycles per pre-integration window:
+#: one value for positions and rotations, a (positions, rotations) pair (None switches that
+#: kind off), or None for none (pipeline version 4).
+Aiding = float | tuple[float | None, float | None] | None
+
+#: Default aiding: 2 cycles per window for both (4 Hz for 0.5 s windows), chosen on the twin
+#: against its truth, BROAD and EuRoC V1_02 (docs/GROUNDTRUTH.md, "IMU-aided Vicon").
+DEFAULT_AIDING: Aiding = 2.0
+
+
+def aiding_cycles(aiding: Aiding) -> tuple[float | None, float | None]:
+    """``(positions, rotations)`` cycles per window of an ``Aiding`` value (None: off).
+
+    Raises:
+        ConfigError: Anything but None, a positive number or a pair of them.
+    """
+    pair = aiding if isinstance(aiding, (tuple, list)) else (aiding, aiding)
+    if len(pair) != 2 or not all(_cycles_ok(v) for v in pair):
+        raise ConfigError(
+            f"vicon_aiding={aiding!r}: give cycles per window (e.g. 2.0), a (positions, "
+            "rotations) pair of them (None switches one off) or None"
+        )
+    return (
+        None if pair[0] is None else float(pair[0]),
+        None if pair[1] is None else float(pair[1]),
+    )
+
+
+def _cycles_ok(value: object) -> bool:
+    if value is None:
+        return True
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0
+
 
 #: Fixed Vicon low-pass of the calibration (positions, rotations) [Hz]: it filters the IMU
 #: identically, so both sides keep the same spectrum whatever the motion
@@ -290,13 +327,14 @@ class GroundTruthConfig:
             ``interpolation.adaptive_cutoffs``), low-pass cut-offs [Hz] (one value, or a
             (positions, rotations) pair), or None for no smoothing. Calibration keeps its own
             fixed smoothing (:data:`CALIBRATION_SMOOTHING_HZ`; it filters the IMU alike).
-            With ``rotation_aiding`` on, only its position cut-off is used.
-        rotation_aiding: IMU-aided Vicon rotations (``groundtruth.aiding``): the difference
-            between the Vicon attitude and the gyro's dead reckoning is low-passed at this
-            many cycles per pre-integration window (4, the default: 8 Hz for 0.5 s windows)
-            and the gyro supplies the motion above it, so the Vicon's noise goes without
-            the motion. None: the Vicon rotations are low-passed on their own at
-            ``vicon_smoothing_hz``'s rotation cut-off (pipeline version 4).
+            A kind that ``vicon_aiding`` aids is not low-passed again.
+        vicon_aiding: IMU-aided Vicon smoothing (``groundtruth.aiding``): the difference
+            between the Vicon and the IMU's dead reckoning (the gyro's for the rotations,
+            the accelerometer's double integration for the positions) is low-passed at this
+            many cycles per pre-integration window (2, the default: 4 Hz for 0.5 s windows)
+            and the IMU supplies the motion above it, so the Vicon's noise goes without the
+            motion. A (positions, rotations) pair sets each (None: that kind is smoothed
+            by ``vicon_smoothing_hz``); None: no aiding (pipeline version 4).
         max_offset_s: Search range of the IMU-Vicon clock offset [s].
         retime_stamps: Re-time IMU and Vicon stamps on a robust clock fit where the stamps
             support it (``retiming.retime``: removes the driver's arrival jitter).
@@ -331,7 +369,7 @@ class GroundTruthConfig:
     max_iterations: int = 5
     denoise_timescale_s: float = DEFAULT_DENOISE_TIMESCALE_S
     vicon_smoothing_hz: Smoothing = DEFAULT_SMOOTHING_HZ
-    rotation_aiding: float | None = 4.0
+    vicon_aiding: Aiding = DEFAULT_AIDING
     max_offset_s: float = 0.05
     retime_stamps: bool = True
     estimate_clock_drift: bool = True
@@ -367,14 +405,10 @@ class GroundTruthConfig:
         _positive_int(self.max_iterations, "max_iterations", problems)
         _positive(self.denoise_timescale_s, "denoise_timescale_s", "s", problems)
         _positive(self.max_offset_s, "max_offset_s", "s", problems)
-        aiding = self.rotation_aiding
-        not_number = isinstance(aiding, bool) or not isinstance(aiding, (int, float))
-        if aiding is not None and not_number:
-            problems.append(
-                f"rotation_aiding must be cycles per window (e.g. 4.0) or None, not {aiding!r}"
-            )
-        elif aiding is not None:
-            _positive(aiding, "rotation_aiding", "cycles per window", problems)
+        try:
+            aiding_cycles(self.vicon_aiding)
+        except ConfigError as exc:
+            problems.append(str(exc))
         _raise(type(self), problems)
 
     @property

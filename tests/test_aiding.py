@@ -1,9 +1,10 @@
-"""IMU-aided Vicon rotations (``groundtruth.aiding``) against a known rotation truth.
+"""IMU-aided Vicon (``groundtruth.aiding``) against a known pose truth.
 
 The truth: a fast multi-axis rotation (up to ~6 rad/s, 1.3-4.7 Hz, beyond what a low-pass of
-the Vicon rotations at the aided cut-off leaves alone), integrated at 4 kHz; the gyro is its
-body rate plus a constant bias at 200 Hz, the Vicon its attitude at 50 Hz in a helmet frame
-rotated from the IMU's, with white attitude noise.
+the Vicon rotations at the aided cut-off leaves alone), integrated at 4 kHz, and a walk with
+head bobbing (1.9-7.6 Hz); the gyro is the body rate plus a constant bias at 200 Hz, the
+accelerometer the specific force plus a constant bias, the Vicon the pose at 50 Hz of a
+helmet frame rotated and shifted from the IMU's, with white noise.
 """
 
 from __future__ import annotations
@@ -13,14 +14,35 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from helmetposer_data import so3
-from helmetposer_data.config import ConfigError, GroundTruthConfig
-from helmetposer_data.groundtruth.aiding import MAX_DELTA_RAD, aided_rotations, dead_reckoning
+from helmetposer_data.config import ConfigError, GroundTruthConfig, aiding_cycles
+from helmetposer_data.groundtruth.aiding import (
+    MAX_DELTA_RAD,
+    aid_vicon,
+    aided_rotations,
+    dead_reckoning,
+)
 from helmetposer_data.groundtruth.interpolation import lowpass
 from helmetposer_data.streams import ViconArrays
 
 BIAS = np.array([0.012, -0.007, 0.004])  # rad/s
+ACC_BIAS = np.array([0.15, -0.08, 0.2])  # m/s^2
 R_HI = Rotation.from_euler("xyz", [10.0, -25.0, 70.0], degrees=True).as_matrix()
+P_HI = np.array([0.05, -0.02, 0.11])  # m
+GRAVITY = 9.81
 CUTOFF_HZ = 8.0
+#: Head bobbing of a walk [m]: (amplitude, frequency [Hz], phase) per axis.
+BOB = [(0.03, 1.9, 0.0), (0.01, 3.8, 0.5), (0.004, 7.6, 1.0)]
+
+
+def _position(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """IMU position in the world and its second derivative: 1.2 m/s forward, bobbing."""
+    p = np.stack([1.2 * t, 0.1 * np.sin(2 * np.pi * 0.2 * t), 1.7 + 0 * t], axis=1)
+    a = np.stack([0 * t, -0.1 * (2 * np.pi * 0.2) ** 2 * np.sin(2 * np.pi * 0.2 * t), 0 * t], 1)
+    for axis, (amp, hz, phase) in enumerate(BOB):
+        w = 2 * np.pi * hz
+        p[:, axis] += amp * np.sin(w * t + phase)
+        a[:, axis] -= amp * w**2 * np.sin(w * t + phase)
+    return p, a
 
 
 def _rate(t: np.ndarray) -> np.ndarray:
@@ -45,20 +67,27 @@ def _truth(duration: float = 30.0) -> dict[str, np.ndarray]:
         R[i + 1] = R[i] @ step
     imu = np.arange(0, fine.size, 20)  # 200 Hz
     vicon = np.arange(10, fine.size - 10, 80)  # 50 Hz, inside the IMU span
+    p_WI, a_WI = _position(fine)
+    force = np.einsum("kji,kj->ki", R[imu], a_WI[imu] - np.array([0.0, 0.0, -GRAVITY]))
+    R_WH = R[vicon] @ R_HI.T
     return {
         "t_imu": fine[imu],
         "gyro": rate[imu] + BIAS,
+        "acc": force + ACC_BIAS,
         "t_vicon": fine[vicon],
         "R_WI": R[vicon],
+        "p_WH": p_WI[vicon] - R_WH @ P_HI,
     }
 
 
-def _vicon(truth: dict[str, np.ndarray], noise_rad: float, seed: int = 0) -> ViconArrays:
+def _vicon(
+    truth: dict[str, np.ndarray], noise_rad: float, seed: int = 0, noise_m: float = 0.0
+) -> ViconArrays:
     rng = np.random.default_rng(seed)
     R_WH = truth["R_WI"] @ R_HI.T
     noisy = R_WH @ so3.exp(rng.normal(scale=noise_rad, size=(R_WH.shape[0], 3)))
-    n = R_WH.shape[0]
-    return ViconArrays(truth["t_vicon"], np.zeros((n, 3)), so3.matrix_to_quat(noisy))
+    p = truth["p_WH"] + rng.normal(scale=noise_m, size=truth["p_WH"].shape)
+    return ViconArrays(truth["t_vicon"], p, so3.matrix_to_quat(noisy))
 
 
 def _error_mrad(q_wxyz: np.ndarray, truth: dict[str, np.ndarray]) -> np.ndarray:
@@ -130,6 +159,15 @@ def test_an_imu_fault_restarts_the_dead_reckoning() -> None:
     t_bad = truth["t_imu"][bad]
     far = (truth["t_vicon"] < t_bad[0] - 0.5) | (truth["t_vicon"] > t_bad[-1] + 0.5)
     assert error[far].max() < 0.05
+    acc = truth["acc"].copy()
+    acc[bad] = 80.0  # and the accelerometer's: 8 g for 50 ms
+    both = aid_vicon(
+        _vicon(truth, 0.0), truth["t_imu"], gyro, acc, ok, R_HI, P_HI, GRAVITY,
+        (CUTOFF_HZ / 2, CUTOFF_HZ), 0.1,
+    )  # fmt: skip
+    assert both.positions is not None and both.positions.n_stretches == 2
+    position_error = _position_error_mm(both.vicon.p, truth)
+    assert position_error[far & (truth["t_vicon"] > 1) & (truth["t_vicon"] < 29)].max() < 0.1
 
 
 def test_frames_that_disagree_leave_the_rotations_unaided() -> None:
@@ -147,13 +185,65 @@ def test_frames_that_disagree_leave_the_rotations_unaided() -> None:
     assert result.summary()["applied"] is False
 
 
-@pytest.mark.parametrize("value", [0.0, -1.0, "auto", True])
-def test_rotation_aiding_setting_is_checked(value: object) -> None:
-    with pytest.raises(ConfigError, match="rotation_aiding"):
-        GroundTruthConfig(rotation_aiding=value)  # type: ignore[arg-type]
+def _aided_positions(truth: dict[str, np.ndarray], vicon: ViconArrays):
+    n = truth["t_imu"].size
+    return aid_vicon(
+        vicon, truth["t_imu"], truth["gyro"], truth["acc"], np.ones(n, bool), R_HI, P_HI,
+        GRAVITY, (CUTOFF_HZ / 2, CUTOFF_HZ), 0.1,
+    )  # fmt: skip
 
 
-def test_rotation_aiding_enters_the_fingerprint() -> None:
-    assert (
-        GroundTruthConfig().fingerprint() != GroundTruthConfig(rotation_aiding=None).fingerprint()
-    )
+def _position_error_mm(p: np.ndarray, truth: dict[str, np.ndarray]) -> np.ndarray:
+    return 1e3 * np.linalg.norm(p - truth["p_WH"], axis=1)
+
+
+def test_noise_free_positions_come_back_unchanged_where_a_lowpass_would_distort_them() -> None:
+    truth = _truth()
+    vicon = _vicon(truth, 0.0)
+    result = _aided_positions(truth, vicon)
+    assert result.positions_aided and result.rotations_aided
+    inner = slice(20, -20)
+    error = _position_error_mm(result.vicon.p, truth)[inner]
+    # The accelerometer bias, the lever arm and the frames are taken care of: what is left
+    # is the 200 Hz integration above the 4 Hz cut-off, the midpoint pre-integration's own
+    # rule (0.5 % of the 7.6 Hz bobbing's 4 mm: measured at most 0.044 mm).
+    assert error.max() < 0.1
+    _, plain = lowpass(vicon.t, vicon.p, CUTOFF_HZ / 2)
+    # The same cut-off on the positions takes the bobbing's 7.6 Hz (measured 2.9 mm at most).
+    assert _position_error_mm(plain, truth)[inner].max() > 2.0
+
+
+def test_the_position_noise_above_the_cutoff_goes() -> None:
+    truth = _truth()
+    vicon = _vicon(truth, 1e-3, noise_m=5e-4)
+    raw = _position_error_mm(vicon.p, truth)[20:-20]
+    aided = _position_error_mm(_aided_positions(truth, vicon).vicon.p, truth)[20:-20]
+    ratio = np.sqrt(np.mean(aided**2) / np.mean(raw**2))
+    # White noise at 50 Hz through a 4 Hz low-pass keeps about sqrt(4 / 25) = 0.4 of it.
+    assert 0.3 < ratio < 0.5, ratio
+
+
+def test_positions_without_rotations_and_none_at_all() -> None:
+    truth = _truth()
+    vicon = _vicon(truth, 0.0)
+    n = truth["t_imu"].size
+    args = (truth["t_imu"], truth["gyro"], truth["acc"], np.ones(n, bool), R_HI, P_HI, GRAVITY)
+    only = aid_vicon(vicon, *args, (CUTOFF_HZ / 2, None), 0.1)
+    assert only.rotations is None and only.positions_aided
+    np.testing.assert_array_equal(only.vicon.q_wxyz, vicon.q_wxyz)
+    assert _position_error_mm(only.vicon.p, truth)[20:-20].max() < 0.1
+    off = aid_vicon(vicon, *args, (None, None), 0.1)
+    assert off.vicon is vicon and off.summary()["positions"] == {"applied": False, "reason": "off"}
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, "auto", True, (1.0,), (2.0, "x")])
+def test_vicon_aiding_setting_is_checked(value: object) -> None:
+    with pytest.raises(ConfigError, match="vicon_aiding"):
+        GroundTruthConfig(vicon_aiding=value)  # type: ignore[arg-type]
+
+
+def test_vicon_aiding_values() -> None:
+    assert aiding_cycles(2.0) == (2.0, 2.0)
+    assert aiding_cycles((3, None)) == (3.0, None)
+    assert aiding_cycles(None) == (None, None)
+    assert GroundTruthConfig().fingerprint() != GroundTruthConfig(vicon_aiding=None).fingerprint()

@@ -12,6 +12,7 @@ from helmetposer_data.config import (
     INTRINSICS_SMOOTHING_HZ,
     GroundTruthConfig,
     Smoothing,
+    aiding_cycles,
 )
 from helmetposer_data.groundtruth import intrinsics as intr
 from helmetposer_data.groundtruth._model import (
@@ -22,7 +23,7 @@ from helmetposer_data.groundtruth._model import (
     ROTATION_REFINE_MAX_RAD,
     GroundTruthError,
 )
-from helmetposer_data.groundtruth.aiding import AidedRotations, aided_rotations
+from helmetposer_data.groundtruth.aiding import AidedVicon, aid_vicon
 from helmetposer_data.groundtruth.biases import (
     GroundTruthDeltas,
     Linearization,
@@ -310,7 +311,7 @@ class Front:
     calibration_spline: ViconSpline | None = None
     screened_spline: ViconSpline | None = None
     shared: ViconFront | None = None
-    aiding: AidedRotations | None = None
+    aiding: AidedVicon | None = None
 
     @property
     def clock_prior_s(self) -> float:
@@ -500,10 +501,14 @@ def confirmed(front: Front, calibration: Calibration, config: GroundTruthConfig)
             vicon = ViconArrays.of(front.vicon_all, valid=valid & ~screen.inside(vicon.t))
         spline = _fit(front, vicon, config, config.vicon_smoothing_hz)
         aiding = None
-        if config.rotation_aiding is not None:
+        if aiding_cycles(config.vicon_aiding) != (None, None):
             aiding = _aided(front, vicon, calibration, config)
-            if not aiding.reason:
-                smoothing = (spline.smoothing[0], None)
+            if aiding.rotations_aided or aiding.positions_aided:
+                position_hz, rotation_hz = spline.smoothing
+                smoothing = (
+                    None if aiding.positions_aided else position_hz,
+                    None if aiding.rotations_aided else rotation_hz,
+                )
                 spline = fit_vicon(aiding.vicon, max_gap_s=config.max_gap_s, smoothing=smoothing)
     except InterpolationError as exc:
         raise GroundTruthError(f"{front.where}: {exc}") from exc
@@ -512,18 +517,25 @@ def confirmed(front: Front, calibration: Calibration, config: GroundTruthConfig)
 
 def _aided(
     front: Front, vicon: ViconArrays, calibration: Calibration, config: GroundTruthConfig
-) -> AidedRotations:
-    """The confirmed Vicon's rotations aided by this IMU's gyro (``aiding``)."""
-    assert config.rotation_aiding is not None
+) -> AidedVicon:
+    """The confirmed Vicon aided by this IMU (``aiding``): cycles per window to Hz."""
     t_imu = calibration.vicon_time(front.imu_clock.t)
     window_s = config.window_intervals * float(np.median(np.diff(t_imu)))
-    return aided_rotations(
+    position, rotation = aiding_cycles(config.vicon_aiding)
+    cutoffs = (
+        None if position is None else position / window_s,
+        None if rotation is None else rotation / window_s,
+    )
+    return aid_vicon(
         vicon,
         t_imu,
         front.gyro,
+        front.acc,
         front.sample_ok,
         calibration.R_HI,
-        config.rotation_aiding / window_s,
+        calibration.p_HI,
+        config.gravity,
+        cutoffs,
         config.max_gap_s,
     )
 

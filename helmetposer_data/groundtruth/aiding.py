@@ -1,25 +1,26 @@
-"""IMU-aided Vicon rotations: the Vicon's attitude noise removed without touching the motion.
+"""IMU-aided Vicon: the motion capture's noise removed without touching the motion.
 
-A low-pass of the Vicon rotations removes their noise and, with it, the part of the motion
-above the cut-off: on real motion capture (BROAD) and on the twin's heel strikes that
-distortion is the largest error of the gyro labels (docs/GROUNDTRUTH.md, "IMU-aided
-rotations"). Here the low-pass acts on the *difference* between the Vicon attitude and the
-gyro's dead reckoning instead,
+A low-pass of the Vicon removes its noise and, with it, the part of the motion above the
+cut-off: on real motion capture (BROAD) and on the twin's heel strikes that distortion is the
+largest error of the labels (docs/GROUNDTRUTH.md, "IMU-aided Vicon"). Here the low-pass acts
+on the *difference* between the Vicon and the IMU's dead reckoning instead, which holds the
+Vicon's noise and the slow drift of the reckoning but not the motion, which both share:
 
-    delta(t) = Log(C^T R_WI,vicon(t) R_dr(t)^T)        (world frame, C a constant anchor)
+- rotations (:func:`aided_rotations`): ``delta(t) = Log(C^T R_WI,vicon(t) R_dr(t)^T)``
+  (world frame, C a constant anchor per stretch, R_dr the gyro's midpoint dead reckoning);
+  the aided attitude is ``C Exp(lowpass(delta)) R_dr``;
+- positions (:func:`aided_positions`): the Vicon's IMU-frame position minus the double
+  integral of the specific force turned into the world by the (aided) attitude, less its
+  trend per stretch; the aided position is the integral plus the low-passed difference.
 
-which holds the Vicon's noise, the slow drift of the dead reckoning (its bias) and what the
-gyro gets wrong, but not the motion, which both share. The aided attitude is
-``C Exp(lowpass(delta)) R_dr``: below the cut-off it is the Vicon's, above it the gyro's.
-The cut-off is set in cycles per pre-integration window (``GroundTruthConfig.rotation_aiding``;
-4 by default: 8 Hz for 0.5 s windows), so a window's label draws little of its weight from
-its neighbours' Vicon samples.
-
-The dead reckoning is restarted at every IMU fault (a bad sample, a dropout) and the
-difference is low-passed per stretch between faults and Vicon gaps; its bias is estimated on
-the fly (the median per-interval rate difference, then a least-squares drift fit), so the
-difference stays small (checked: beyond :data:`MAX_DELTA_RAD` the Vicon rotations are left as
-they are and the summary says why).
+Below the cut-off the aided Vicon is the Vicon's, above it the IMU's. The cut-offs are set in
+cycles per pre-integration window (``GroundTruthConfig.vicon_aiding``; 2 by default: 4 Hz
+for 0.5 s windows). The reckonings restart at every IMU fault (a bad sample, a dropout) and
+the differences are low-passed per stretch between faults and Vicon gaps. The gyro bias of
+the rotation reckoning is estimated on the fly (the median per-interval rate difference, then
+a least-squares drift fit), so the difference stays small (beyond :data:`MAX_DELTA_RAD` the
+rotations are left as they are and the summary says why); the positions' trend takes the
+accelerometer bias, the initial velocity and gravity's error alike.
 """
 
 from __future__ import annotations
@@ -36,7 +37,11 @@ from helmetposer_data.streams import ViconArrays
 __all__ = [
     "MAX_DELTA_RAD",
     "MIN_STRETCH_SAMPLES",
+    "AidedPositions",
     "AidedRotations",
+    "AidedVicon",
+    "aid_vicon",
+    "aided_positions",
     "aided_rotations",
     "dead_reckoning",
 ]
@@ -74,7 +79,7 @@ class AidedRotations:
     reason: str = ""
 
     def summary(self) -> dict[str, object]:
-        """JSON-friendly summary (``GroundTruth.report["rotation_aiding"]``)."""
+        """JSON-friendly summary (``GroundTruth.report["vicon_aiding"]["rotations"]``)."""
         return {
             "applied": not self.reason,
             "cutoff_hz": round(self.cutoff_hz, 3),
@@ -194,6 +199,29 @@ def _drift_fit(
     return np.asarray(solution), integral
 
 
+def _lowpass_stretches(
+    t: np.ndarray, values: np.ndarray, ids: np.ndarray, cutoff_hz: float
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """``values`` low-passed per stretch; which samples were, and how many stretches."""
+    smooth = values.copy()
+    done = np.zeros(t.shape[0], bool)
+    n_stretches = 0
+    for s in np.unique(ids):
+        sel = np.flatnonzero(ids == s)
+        if sel.size < MIN_STRETCH_SAMPLES:
+            continue
+        try:
+            grid, low = lowpass(t[sel], values[sel], cutoff_hz)
+        except InterpolationError:
+            continue
+        if grid.shape[0] != sel.size or not np.array_equal(grid, t[sel]):
+            low = np.stack([np.interp(t[sel], grid, low[:, c]) for c in range(low.shape[1])], 1)
+        smooth[sel] = low
+        done[sel] = True
+        n_stretches += 1
+    return smooth, done, n_stretches
+
+
 def aided_rotations(
     vicon: ViconArrays,
     t_imu: np.ndarray,
@@ -251,22 +279,7 @@ def aided_rotations(
             bias,
             largest,
         )
-    smooth = delta.copy()
-    aided_use = np.zeros(t_v.shape[0], bool)
-    n_stretches = 0
-    for s in np.unique(ids):
-        sel = np.flatnonzero(ids == s)
-        if sel.size < MIN_STRETCH_SAMPLES:
-            continue
-        try:
-            grid, values = lowpass(t_v[sel], delta[sel], cutoff_hz)
-        except InterpolationError:
-            continue
-        if grid.shape[0] != sel.size or not np.array_equal(grid, t_v[sel]):
-            values = np.stack([np.interp(t_v[sel], grid, values[:, c]) for c in range(3)], 1)
-        smooth[sel] = values
-        aided_use[sel] = True
-        n_stretches += 1
+    smooth, aided_use, n_stretches = _lowpass_stretches(t_v, delta, ids, cutoff_hz)
     sel = aided_use
     q_new = so3.quat_multiply(C[sel], so3.rotvec_to_quat(smooth[sel]))
     q_new = so3.quat_multiply(so3.quat_multiply(q_new, q_d[sel]), so3.quat_conjugate(q_HI))
@@ -278,3 +291,232 @@ def aided_rotations(
     return AidedRotations(
         ViconArrays.of(vicon, q_wxyz=q), aided, cutoff_hz, bias, largest, n_stretches
     )
+
+
+@dataclass(frozen=True)
+class AidedPositions:
+    """The Vicon with IMU-aided positions, and what was done.
+
+    Attributes:
+        vicon: The Vicon samples, ``p`` replaced by the aided position (helmet origin in the
+            world) where ``aided``; rotations, stamps and ``valid`` unchanged.
+        aided: (M,) samples whose position was aided.
+        cutoff_hz: Low-pass cut-off of the Vicon-vs-accelerometer difference [Hz].
+        max_residual_m: Largest difference left after each stretch's trend [m].
+        n_stretches: Stretches low-passed on their own.
+        reason: Empty when aided; else why the positions were left as they are.
+    """
+
+    vicon: ViconArrays
+    aided: np.ndarray
+    cutoff_hz: float
+    max_residual_m: float
+    n_stretches: int
+    reason: str = ""
+
+    def summary(self) -> dict[str, object]:
+        """JSON-friendly summary (``GroundTruth.report["vicon_aiding"]["positions"]``)."""
+        return {
+            "applied": not self.reason,
+            "cutoff_hz": round(self.cutoff_hz, 3),
+            "share_aided": round(float(self.aided.mean()) if self.aided.size else 0.0, 4),
+            "max_residual_mm": round(1e3 * self.max_residual_m, 3),
+            "n_stretches": self.n_stretches,
+            "reason": self.reason,
+        }
+
+
+def _cumulative_trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``int_t0^t y`` at every sample (trapezoid rule), along the first axis."""
+    out = np.zeros_like(y)
+    dt = np.diff(t).reshape((-1,) + (1,) * (y.ndim - 1))
+    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * dt, axis=0)
+    return out
+
+
+def _hermite(t: np.ndarray, p: np.ndarray, v: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    """Cubic Hermite interpolation of ``p`` (N,D) with derivative ``v`` at ``t_query``."""
+    i = np.clip(np.searchsorted(t, t_query) - 1, 0, t.shape[0] - 2)
+    h = (t[i + 1] - t[i]).reshape((-1,) + (1,) * (p.ndim - 1))
+    s = (t_query - t[i]).reshape(h.shape) / h
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    return np.asarray(h00 * p[i] + h10 * h * v[i] + h01 * p[i + 1] + h11 * h * v[i + 1])
+
+
+def _trend(tt: np.ndarray, drift: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The least-squares trend of ``d`` (n,3): per axis 1, t, t^2, and ``-drift @ b`` (n,3,3).
+
+    ``drift`` is the double integral of R_WI: what a constant accelerometer bias b leaves in
+    the dead reckoning. The trend is removed before the low-pass and added back, so it only
+    has to make the difference small; it is not an estimate anyone uses.
+    """
+    n = tt.shape[0]
+    X = np.zeros((n, 3, 12))
+    for axis in range(3):
+        X[:, axis, axis] = 1.0
+        X[:, axis, 3 + axis] = tt
+        X[:, axis, 6 + axis] = tt**2
+    X[:, :, 9:] = -drift
+    coef, *_ = np.linalg.lstsq(X.reshape(-1, 12), d.reshape(-1), rcond=None)
+    return np.asarray(X @ coef)
+
+
+def aided_positions(
+    vicon: ViconArrays,
+    t_imu: np.ndarray,
+    acc: np.ndarray,
+    imu_ok: np.ndarray,
+    R_HI: np.ndarray,
+    p_HI: np.ndarray,
+    gravity: float,
+    cutoff_hz: float,
+    max_gap_s: float,
+) -> AidedPositions:
+    """The Vicon's positions low-passed against the accelerometer's double integration.
+
+    The accelerometer, turned into the world by the Vicon's attitude (the aided one when the
+    rotations were aided), gravity added, is integrated twice per stretch (between IMU faults
+    and Vicon gaps); the difference to the Vicon's IMU-frame position, less its trend (an
+    offset, a velocity, a constant acceleration and a body-frame accelerometer bias per
+    stretch), is low-passed and the rest taken from the integration: the Vicon's noise goes,
+    the motion stays.
+
+    Args:
+        vicon: Re-timed Vicon samples (``valid`` marks those to use; others are kept as is).
+        t_imu: (N,) IMU sample times on the Vicon clock [s].
+        acc: (N,3) measured specific force in the IMU frame [m/s^2].
+        imu_ok: (N,) usable IMU samples (bad ones end a stretch).
+        R_HI: (3,3) IMU frame in the helmet frame.
+        p_HI: (3,) IMU origin in the helmet frame [m].
+        gravity: Gravity magnitude [m/s^2] (a level world: a tilt is part of the trend).
+        cutoff_hz: Low-pass cut-off of the difference [Hz].
+        max_gap_s: Vicon gaps longer than this split the stretches.
+
+    Returns:
+        The :class:`AidedPositions`.
+    """
+    t_imu = np.asarray(t_imu, np.float64)
+    ok = np.asarray(imu_ok, bool) & np.isfinite(acc).all(axis=1)
+    valid = np.ones(vicon.t.shape, bool) if vicon.valid is None else np.asarray(vicon.valid, bool)
+    finite = np.isfinite(vicon.p).all(1) & np.isfinite(vicon.q_wxyz).all(1)
+    use = valid & finite & (vicon.t > t_imu[0]) & (vicon.t < t_imu[-1])
+    if use.sum() < MIN_STRETCH_SAMPLES:
+        none = np.zeros(vicon.t.shape, bool)
+        return AidedPositions(vicon, none, cutoff_hz, float("nan"), 0, "too few Vicon samples")
+    t_v = vicon.t[use]
+    q_v = vicon.q_wxyz[use]
+    R_v = so3.quat_to_matrix(q_v)
+    p_I = vicon.p[use] + R_v @ np.asarray(p_HI, np.float64)  # IMU origin, by the Vicon
+    ids = _stretch_ids(t_v, t_imu, _imu_faults(t_imu, ok), max_gap_s)
+    # The attitude at the IMU samples between the Vicon's (aided: smooth, gyro-shaped).
+    R_WI = so3.quat_to_matrix(_at_times(t_v, so3.canonical_sign(q_v), t_imu)) @ R_HI
+    force = np.einsum("kij,kj->ki", R_WI, np.where(ok[:, None], acc, 0.0))
+    force[:, 2] -= gravity
+    p_new = np.array(vicon.p, dtype=np.float64, copy=True)
+    rows = np.flatnonzero(use)
+    aided = np.zeros(vicon.t.shape, bool)
+    largest, n_stretches = 0.0, 0
+    for s in np.unique(ids):
+        sel = np.flatnonzero(ids == s)
+        if sel.size < MIN_STRETCH_SAMPLES:
+            continue
+        span = (t_imu >= t_v[sel[0]] - 0.05) & (t_imu <= t_v[sel[-1]] + 0.05)
+        ti = t_imu[span]
+        v_dr = _cumulative_trapezoid(force[span], ti)
+        p_dr = _cumulative_trapezoid(v_dr, ti)
+        drift_1 = _cumulative_trapezoid(R_WI[span], ti)
+        drift_2 = _cumulative_trapezoid(drift_1, ti)
+        at = t_v[sel]
+        p_at = _hermite(ti, p_dr, v_dr, at)
+        drift = _hermite(ti, drift_2, drift_1, at)
+        d = p_I[sel] - p_at
+        trend = _trend(at - at.mean(), drift, d)
+        low, done, n = _lowpass_stretches(at, d - trend, np.zeros(at.shape[0], int), cutoff_hz)
+        if not done.all():
+            continue
+        largest = max(largest, float(np.abs(d - trend).max()))
+        p_aided = p_at + trend + low
+        p_new[rows[sel]] = p_aided - R_v[sel] @ np.asarray(p_HI, np.float64)
+        aided[rows[sel]] = True
+        n_stretches += n
+    if not aided.any():
+        return AidedPositions(vicon, aided, cutoff_hz, largest, 0, "no stretch long enough")
+    return AidedPositions(ViconArrays.of(vicon, p=p_new), aided, cutoff_hz, largest, n_stretches)
+
+
+@dataclass(frozen=True)
+class AidedVicon:
+    """The Vicon with its aided rotations and positions (either may be off or not applied).
+
+    Attributes:
+        vicon: The Vicon samples the ground truth's fit takes.
+        rotations: What the rotation aiding did (None: off).
+        positions: What the position aiding did (None: off).
+    """
+
+    vicon: ViconArrays
+    rotations: AidedRotations | None
+    positions: AidedPositions | None
+
+    @property
+    def rotations_aided(self) -> bool:
+        """The rotations were aided (the fit must not low-pass them again)."""
+        return self.rotations is not None and not self.rotations.reason
+
+    @property
+    def positions_aided(self) -> bool:
+        """The positions were aided (the fit must not low-pass them again)."""
+        return self.positions is not None and not self.positions.reason
+
+    def summary(self) -> dict[str, object]:
+        """JSON-friendly summary (``GroundTruth.report["vicon_aiding"]``)."""
+        off = {"applied": False, "reason": "off"}
+        return {
+            "rotations": off if self.rotations is None else self.rotations.summary(),
+            "positions": off if self.positions is None else self.positions.summary(),
+        }
+
+
+def aid_vicon(
+    vicon: ViconArrays,
+    t_imu: np.ndarray,
+    gyro: np.ndarray,
+    acc: np.ndarray,
+    imu_ok: np.ndarray,
+    R_HI: np.ndarray,
+    p_HI: np.ndarray,
+    gravity: float,
+    cutoffs_hz: tuple[float | None, float | None],
+    max_gap_s: float,
+) -> AidedVicon:
+    """The Vicon's rotations aided by the gyro, then its positions by the accelerometer.
+
+    Args:
+        vicon: Re-timed, confirmed Vicon samples.
+        t_imu: (N,) IMU sample times on the Vicon clock [s].
+        gyro: (N,3) measured angular rate [rad/s].
+        acc: (N,3) measured specific force [m/s^2].
+        imu_ok: (N,) usable IMU samples.
+        R_HI: (3,3) IMU frame in the helmet frame.
+        p_HI: (3,) IMU origin in the helmet frame [m].
+        gravity: Gravity magnitude [m/s^2].
+        cutoffs_hz: ``(positions, rotations)`` cut-offs [Hz]; None switches that kind off.
+        max_gap_s: Vicon gaps longer than this split the stretches.
+
+    Returns:
+        The :class:`AidedVicon`.
+    """
+    position_hz, rotation_hz = cutoffs_hz
+    rotations = positions = None
+    if rotation_hz is not None:
+        rotations = aided_rotations(vicon, t_imu, gyro, imu_ok, R_HI, rotation_hz, max_gap_s)
+        if not rotations.reason:
+            vicon = rotations.vicon
+    if position_hz is not None:
+        positions = aided_positions(
+            vicon, t_imu, acc, imu_ok, R_HI, p_HI, gravity, position_hz, max_gap_s
+        )
+        if not positions.reason:
+            vicon = positions.vicon
+    return AidedVicon(vicon, rotations, positions)

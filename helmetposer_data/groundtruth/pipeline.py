@@ -314,8 +314,9 @@ def _ground_truth(
     )
     report["n_samples_dropped"] = int((~samples.inside).sum())
     report["vicon_smoothing_hz"] = [None if c is None else round(c, 2) for c in samples.smoothing]
-    report["rotation_aiding"] = (
-        front.aiding.summary() if front.aiding is not None else {"applied": False, "reason": "off"}
+    off = {"applied": False, "reason": "off"}
+    report["vicon_aiding"] = (
+        front.aiding.summary() if front.aiding is not None else {"rotations": off, "positions": off}
     )
     report["retiming"] = {"imu": front.imu_clock.summary(), "vicon": front.vicon_clock.summary()}
     report["clock_prior_s"] = front.clock_prior_s
