@@ -81,6 +81,30 @@ def test_a_slowly_wandering_clock_is_followed() -> None:
     assert np.abs(result.t - true).max() < 5e-5
 
 
+def _arrival_stamps(
+    n: int, period: float, latency_std: float, drop: tuple[int, ...] = (), seed: int = 4
+) -> tuple[np.ndarray, np.ndarray]:
+    """True sample times and arrival stamps: one-sided exponential latency, bursts."""
+    rng = np.random.default_rng(seed)
+    k = np.delete(np.arange(n), list(drop))
+    true = 7.0 + period * (1 + 3e-5) * k  # a device crystal 30 ppm fast
+    latency = 3e-3 + np.minimum(rng.exponential(latency_std, k.size), 6 * latency_std)
+    gap = 5e-5 * np.arange(k.size)  # a packet never arrives before the one sent earlier
+    return true, gap + np.maximum.accumulate(true + latency - gap)
+
+
+def test_arrival_stamps_with_bursts_are_put_back_on_the_device_clock() -> None:
+    true, stamps = _arrival_stamps(60_000, 0.005, 4.5e-4, drop=(1000, 30_000, 30_001))
+    dt = np.diff(stamps)
+    assert (dt < 0.5 * 0.005).sum() > 50  # bursts: the plain clock fit refuses them
+    result = retime(stamps, name="vn100")
+    assert result.applied and result.source == "arrival" and result.n_missing == 3
+    # The clock is the device's up to a constant (the mean latency stays in the stamps).
+    error = (result.t - true) - np.mean(result.t - true)
+    assert np.abs(error).max() < 2e-5, np.abs(error).max()
+    assert abs(np.mean(result.t - stamps)) < 1e-9  # the mean stamp is kept
+
+
 def test_stamps_not_on_a_fixed_rate_clock_are_left_alone() -> None:
     rng = np.random.default_rng(2)
     irregular = np.cumsum(rng.uniform(0.001, 0.01, 5000))
@@ -91,6 +115,10 @@ def test_stamps_not_on_a_fixed_rate_clock_are_left_alone() -> None:
     burst = np.sort(np.repeat(np.arange(3000) * 0.02, 2) + rng.uniform(0, 1e-3, 6000))
     result = retime(burst, name="bursts")
     assert not result.applied and "bursts" in result.reason
+    # Latency of most of a period: the frames cannot be numbered.
+    _, late = _arrival_stamps(5000, 0.005, 2e-3)
+    result = retime(late, name="late")
+    assert not result.applied and "as arrival stamps" in result.reason
     # Jitter of a third of a period is not jitter any more.
     _, noisy = clock_stamps(5000, 0.005, 1.5e-3)
     assert not retime(noisy).applied

@@ -21,15 +21,19 @@ supports it, :func:`retime` replaces the stamps by a robust clock fit::
   crystal (temperature) and removes the sample-to-sample jitter; kept only where it stands
   out of its own averaging noise (3 sigma), else the clock is the straight line.
 
-*Supported* means: stamps strictly increasing, one stamp per clock tick, at least 99 % of the
-stamps within ``0.3`` periods of the fit, none further than 0.4 periods, and a jitter (RMS of
-stamp minus fit) below ``0.1`` period. Anything else (bursts of
-buffered messages, irregular sampling, one-sided arrival latency longer than a period) is
-left as stamped and the reason is reported. Limit: the frame numbering from the intervals is
-reliable up to about 0.08 periods of jitter (0.4 ms at 200 Hz, 1.6 ms at 50 Hz); beyond,
-neighbouring stamps swap ticks and the stamps are left alone. The
-fit keeps the mean stamp (least squares passes through the centroid), so a constant
-transport delay stays in the stamps and is absorbed by the calibration's clock offset.
+*Supported* means: stamps strictly increasing, one stamp per clock tick, at least 99 % of
+the stamps within ``0.3`` periods of the fit, none further than 0.4 periods, and a jitter
+(RMS of stamp minus fit) below ``0.1`` period. Where that fails on the clock's shape
+(bursts, stamps off the grid, too much jitter), the stamps are tried as *arrival stamps*
+(:func:`_arrival_clock`: a driver that stamps on arrival adds a one-sided latency, and a
+late message holds the next ones into a burst; the clock is the stamps' lower envelope;
+``source`` ``"arrival"``). Anything else (irregular sampling, latency of most of a period or
+more) is left as stamped and the reason is reported.
+Limit: the frame numbering from the intervals is reliable up to about 0.08 periods of jitter (0.4
+ms at 200 Hz, 1.6 ms at 50 Hz); beyond, neighbouring stamps swap ticks and the stamps are
+left alone. The fit keeps the mean stamp (least squares passes through the centroid), so a
+constant transport delay stays in the stamps and is absorbed by the calibration's clock
+offset.
 
 Example:
     >>> import numpy as np
@@ -66,6 +70,15 @@ DEFAULT_WANDER_S = 10.0
 WANDER_SIGNIFICANCE = 3.0
 #: Fewer stamps than this are never re-timed.
 MIN_STAMPS = 50
+#: Arrival stamps: samples per block of the lower-envelope fit, and its quantile.
+ARRIVAL_BLOCK = 200
+ARRIVAL_QUANTILE = 0.02
+#: Arrival stamps: a stamp more than this many periods before the clock counts as "before".
+ARRIVAL_BELOW_PERIODS = 0.1
+#: Arrival stamps: at most this share of the stamps may lie before the clock.
+ARRIVAL_MAX_BELOW = 0.01
+#: Arrival stamps: latencies beyond this many periods above the clock make numbering ambiguous.
+ARRIVAL_MAX_LATENCY_PERIODS = 0.85
 
 
 class RetimingError(HelmetPoserError, ValueError):
@@ -83,8 +96,9 @@ class Retiming:
         jitter_rms_s: RMS of stamp minus clock fit: the jitter removed (0 when not applied) [s].
         jitter_max_s: Largest ``|stamp - clock fit|`` (0 when not applied) [s].
         n_missing: Frames missing between the first and the last stamp (dropouts).
-        source: ``"rounding"`` (frames from the stamps) or ``"seq"`` (frames from the stamps,
-            checked against the header sequence numbers); ``""`` if not applied.
+        source: ``"rounding"`` (frames from the stamps), ``"seq"`` (frames from the stamps,
+            checked against the header sequence numbers) or ``"arrival"`` (the lower
+            envelope of arrival stamps); ``""`` if not applied.
         reason: Why the stamps were left as they are (``""`` when applied).
     """
 
@@ -194,6 +208,91 @@ def _clock(
     return a + b * k + wander, inliers, b
 
 
+def _block_frames(t: np.ndarray, period: float) -> np.ndarray:
+    """Frame numbers inside one block from its least-latency stamp (drops included).
+
+    With a latency shorter than a period, ``floor((t - envelope) / period)`` is the frame
+    count since the block's start, whatever was dropped in between.
+    """
+    i = np.arange(t.size)
+    envelope = float(np.min(t - period * i))
+    return np.floor((t - envelope) / period + ARRIVAL_BELOW_PERIODS)
+
+
+def _arrival_frames(t: np.ndarray, period: float) -> np.ndarray:
+    """Frame numbers of arrival stamps: block by block, each block chained to the last."""
+    k = np.empty(t.size)
+    for lo in range(0, t.size, ARRIVAL_BLOCK):
+        sel = slice(lo, min(t.size, lo + ARRIVAL_BLOCK))
+        local = _block_frames(t[sel], period)
+        if lo == 0:
+            k[sel] = local
+            continue
+        prev = slice(max(0, lo - ARRIVAL_BLOCK), lo)
+        envelope = float(np.min(t[prev] - period * k[prev]))
+        first = np.floor((t[lo] - envelope) / period + ARRIVAL_BELOW_PERIODS)
+        k[sel] = local - local[0] + max(first, k[lo - 1] + 1)
+    return k
+
+
+def _lower_envelope(k: np.ndarray, t: np.ndarray) -> tuple[float, float]:
+    """``a + b k`` through the low quantile of the stamps, block by block (least latency)."""
+    a, b = np.polyfit(k, t, 1)[::-1]
+    residual = t - (a + b * k)
+    blocks = np.array_split(np.arange(k.size), max(1, k.size // ARRIVAL_BLOCK))
+    centre = np.array([k[i].mean() for i in blocks])
+    low = np.array([np.quantile(residual[i], ARRIVAL_QUANTILE) for i in blocks])
+    if centre.size < 2:
+        return float(a + low[0]), float(b)
+    da, db = np.polyfit(centre, low, 1)[::-1]
+    return float(a + da), float(b + db)
+
+
+def _arrival_clock(t: np.ndarray, seq_steps: np.ndarray | None, refused: str) -> Retiming:
+    """Stamps with one-sided arrival latency (``refused``: why the plain clock fit was not).
+
+    A driver that stamps on arrival adds a latency that is never negative; a late message
+    holds the next ones, which then arrive in a burst. The device's clock is the stamps'
+    lower envelope: frames numbered block by block from each block's least-latency stamp
+    (:func:`_arrival_frames`), a line fitted through each block's low quantile, every frame
+    numbered against that line, the line refitted.
+    Supported when the latencies above that line are one-sided (at most
+    :data:`ARRIVAL_MAX_BELOW` of them more than :data:`ARRIVAL_BELOW_PERIODS` periods below
+    it) and shorter than :data:`ARRIVAL_MAX_LATENCY_PERIODS` periods, so the numbering is
+    unambiguous. The re-timed stamps keep the mean stamp, like the plain fit (the mean latency
+    stays for the calibration's clock offset).
+    """
+    period = float(np.median(np.diff(t)))
+    k = _arrival_frames(t, period)
+    for _ in range(2):
+        a, b = _lower_envelope(k, t)
+        k = np.floor((t - a) / b + ARRIVAL_BELOW_PERIODS)
+    a, b = _lower_envelope(k, t)
+    latency = t - (a + b * k)
+    below = float(np.mean(latency < -ARRIVAL_BELOW_PERIODS * b))
+    reason = ""
+    if np.any(np.diff(k) < 1):
+        reason = "the frames cannot be numbered"
+    elif seq_steps is not None and np.any(np.diff(k) < seq_steps):
+        reason = "the frame steps are shorter than the header seq says"
+    elif below > ARRIVAL_MAX_BELOW:
+        reason = f"{100 * below:.1f} % of the stamps lie before the clock: not one-sided latency"
+    elif latency.max() > ARRIVAL_MAX_LATENCY_PERIODS * b:
+        reason = (
+            f"arrival latency up to {latency.max() * 1e3:.3f} ms (more than "
+            f"{ARRIVAL_MAX_LATENCY_PERIODS} periods): the frame numbering is ambiguous"
+        )
+    if reason:
+        return _unchanged(t, f"{refused}; as arrival stamps: {reason}", b)
+    fitted = a + b * k + float(np.mean(latency))
+    removed = t - fitted
+    n_missing = int(k[-1] - k[0] + 1 - k.size)
+    return Retiming(
+        fitted, True, b, float(np.sqrt(np.mean(removed**2))), float(np.abs(removed).max()),
+        n_missing, "arrival", "",
+    )  # fmt: skip
+
+
 def retime(
     t: np.ndarray,
     seq: np.ndarray | None = None,
@@ -243,36 +342,30 @@ def retime(
         )
     if np.any(np.diff(k) < 1):
         shared = int(np.sum(np.diff(k) < 1))
-        return _unchanged(
-            t,
+        burst = (
             f"{shared} pairs of stamps fall on one tick of a {b * 1e3:.3f} ms clock: bursts "
-            "of buffered messages, not a fixed-rate clock",
-            b,
+            "of buffered messages, not a fixed-rate clock"
         )
+        return _arrival_clock(t, seq_steps, burst)
     removed = t - fitted
     on_grid = float(np.mean(np.abs(removed) <= GRID_TOLERANCE_PERIODS * b))
     if on_grid < MIN_ON_GRID:
-        return _unchanged(
-            t,
+        off_grid = (
             f"only {100 * on_grid:.1f} % of the stamps lie within {GRID_TOLERANCE_PERIODS} "
             f"periods of a {b * 1e3:.3f} ms clock (need {100 * MIN_ON_GRID:.0f} %): not a "
-            "fixed-rate clock",
-            b,
+            "fixed-rate clock"
         )
+        return _arrival_clock(t, seq_steps, off_grid)
     jitter_rms = float(np.sqrt(np.mean(removed**2)))
     jitter_max = float(np.max(np.abs(removed)))
     if jitter_max > MAX_SHIFT_PERIODS * b or np.any(np.diff(fitted) <= 0):
-        return _unchanged(
-            t,
+        ambiguous = (
             f"the clock fit would move a stamp by {jitter_max * 1e3:.3f} ms, more than "
-            f"{MAX_SHIFT_PERIODS} periods: the frame numbering is ambiguous",
-            b,
+            f"{MAX_SHIFT_PERIODS} periods: the frame numbering is ambiguous"
         )
+        return _arrival_clock(t, seq_steps, ambiguous)
     if jitter_rms > MAX_JITTER_PERIODS * b:
-        return _unchanged(
-            t,
-            f"stamp jitter {jitter_rms * 1e3:.3f} ms RMS exceeds {MAX_JITTER_PERIODS} periods",
-            b,
-        )
+        jitter = f"stamp jitter {jitter_rms * 1e3:.3f} ms RMS exceeds {MAX_JITTER_PERIODS} periods"
+        return _arrival_clock(t, seq_steps, jitter)
     n_missing = int(k[-1] - k[0] + 1 - k.size)
     return Retiming(fitted, True, b, jitter_rms, jitter_max, n_missing, source, "")
