@@ -6,6 +6,8 @@ and estimated calibration. The bounds are the issue's criterion itself ("per-win
 reference not worse than" main a2451b2), i.e. a2451b2's figures measured with this same
 reference and statistic (``git archive a2451b2``, this test's computation):
 gyro 3.31 / 2.77 mrad/s, acc 0.0588 / 0.0597 m/s^2 (identity / estimated calibration).
+Measured with the IMU-aided Vicon (pipeline version 5): gyro 2.32 / 1.54, acc 0.0586 /
+0.0593 (``python benchmarks/bench_aiding.py --euroc``; version 4 missed the acc by 1 %).
 """
 
 from __future__ import annotations
@@ -48,14 +50,6 @@ def test_euroc_gyro_labels_not_worse_than_a2451b2(index: int, name: str) -> None
     assert gyro <= A2451B2_GYRO[index]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 0.0593 / 0.0603 m/s^2 against a2451b2's 0.0588 / 0.0597 (no position "
-    "smoothing: 0.0587 / 0.0599; the tilt's applied/not-applied decision, 1-sigma 0.048-0.051 "
-    "deg against its 0.05 limit, moves it by 0.005); an attitude low-pass for the accel labels "
-    "alone (4-5 Hz) meets it here but makes the twin's accel labels 7-55 % worse against the "
-    "truth (docs/GROUNDTRUTH.md, 'Real motion capture')",
-)
 @pytest.mark.parametrize("index,name", list(enumerate(CALIBRATIONS)))
 def test_euroc_acc_labels_not_worse_than_a2451b2(index: int, name: str) -> None:
     _, acc = _label_rms(CALIBRATIONS[name])
