@@ -77,16 +77,18 @@ def test_labels_match_the_delivered_truth_within_15_percent_of_the_noise_floor(
     main, noise = run["main"][imu], run["noise"][imu]
     valid = main.valid & noise.valid
     floor = rms(_versus_truth(run, "noise", imu, kind, valid), valid)
-    # The floor is the noise's, not the pipeline's: near the analytic raw-edge floor. With the
-    # heel strikes and glances of the twin's version-3 motion the smoothing cannot beat raw
-    # edges (what it removes of the noise it takes of the motion: measured 0.87-1.06x the cap
-    # for acc, 0.5-0.8x for gyro); 1.5x the cap still fails a shared +0.1 m/s^2 / +5 mrad/s
-    # shift of every label (acc floor sqrt(0.05^2 + 0.1^2) = 0.11 > 0.077; gyro 5.5 > 4.3 mrad/s).
+    # The floor is the noise's, not the pipeline's: below the analytic raw-edge floor. The
+    # IMU-aided Vicon (pipeline version 5) takes the Vicon's noise without the motion, so the
+    # floor is well below raw edges (measured 0.16-0.21x the cap for acc, 0.36-0.43x for
+    # gyro; version 4's low-pass could not beat raw edges: 0.87-1.06x and 0.5-0.8x); 0.3x
+    # and 0.6x the cap still fail a shared +0.1 m/s^2 / +5 mrad/s shift of every label (acc
+    # floor sqrt(0.01^2 + 0.1^2) = 0.1 > 0.015; gyro 5.1 > 1.7 mrad/s).
     cap = edge_floor(run["noise"]["truth"], imu)[kind]
-    assert (floor < 1.5 * cap).all(), (kind, floor, cap)
+    assert (floor < (0.3 if kind == "acc" else 0.6) * cap).all(), (kind, floor, cap)
     diff = _versus_truth(run, "main", imu, kind, valid)
-    # Issue 14's target. Measured (seed 0, 120 s): acc 1.02 (livox) / 1.05 (vectornav), gyro
-    # 1.00 / 1.01; floors 0.021 m/s^2 and 1.36 mrad/s pooled over the axes.
+    # Issue 14's target. Measured (seed 0, 120 s): acc 1.005 (livox) / 1.017 (vectornav), gyro
+    # 1.001 / 1.001; floors 0.0103 / 0.0090 m/s^2 and 1.13 / 1.12 mrad/s pooled over the axes
+    # (the VN-100's arrival stamps re-timed: without, its acc ratio is 1.26).
     assert _pooled(diff, valid) < 1.15 * _pooled(floor[None, :], np.ones(1, bool)), (
         kind,
         rms(diff, valid),
@@ -107,7 +109,7 @@ def test_labels_stay_within_15_percent_of_the_noise_floor(run, imu: str) -> None
     assert isinstance(clean, GroundTruth)
     acc, gyro = versus_clean(main, clean)
     acc_floor, gyro_floor = versus_clean(noise, clean)
-    # Measured (seed 0): ratios 1.02 / 1.01 (livox), 1.06 / 1.02 (vectornav).
+    # Measured (seed 0): ratios 1.016 / 1.007 (livox), 1.035 / 1.007 (vectornav).
     assert acc < 1.15 * acc_floor and gyro < 1.15 * gyro_floor
     assert (~main.valid).mean() <= 0.08
 

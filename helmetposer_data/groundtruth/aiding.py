@@ -11,7 +11,7 @@ Vicon's noise and the slow drift of the reckoning but not the motion, which both
   the aided attitude is ``C Exp(lowpass(delta)) R_dr``;
 - positions (:func:`aided_positions`): the Vicon's IMU-frame position minus the double
   integral of the specific force turned into the world by the (aided) attitude, less its
-  trend per stretch; the aided position is the integral plus the low-passed difference.
+  quadratic trend per stretch; the aided position is the integral plus the low-passed difference.
 
 Below the cut-off the aided Vicon is the Vicon's, above it the IMU's. The cut-offs are set in
 cycles per pre-integration window (``GroundTruthConfig.vicon_aiding``; 2 by default: 4 Hz
@@ -344,21 +344,16 @@ def _hermite(t: np.ndarray, p: np.ndarray, v: np.ndarray, t_query: np.ndarray) -
     return np.asarray(h00 * p[i] + h10 * h * v[i] + h01 * p[i + 1] + h11 * h * v[i + 1])
 
 
-def _trend(tt: np.ndarray, drift: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """The least-squares trend of ``d`` (n,3): per axis 1, t, t^2, and ``-drift @ b`` (n,3,3).
+def _trend(tt: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The least-squares quadratic of ``d`` (n,3) in ``tt`` per axis.
 
-    ``drift`` is the double integral of R_WI: what a constant accelerometer bias b leaves in
-    the dead reckoning. The trend is removed before the low-pass and added back, so it only
-    has to make the difference small; it is not an estimate anyone uses.
+    An offset, a velocity and a constant acceleration (gravity's error, a tilt, the
+    accelerometer bias as the stretch's mean attitude turns it). Removed before the low-pass
+    and added back, so it only has to keep the difference small at the stretch's ends; what
+    it leaves (the bias as the attitude changes) is slow and the low-pass keeps it.
     """
-    n = tt.shape[0]
-    X = np.zeros((n, 3, 12))
-    for axis in range(3):
-        X[:, axis, axis] = 1.0
-        X[:, axis, 3 + axis] = tt
-        X[:, axis, 6 + axis] = tt**2
-    X[:, :, 9:] = -drift
-    coef, *_ = np.linalg.lstsq(X.reshape(-1, 12), d.reshape(-1), rcond=None)
+    X = np.stack([np.ones_like(tt), tt, tt**2], axis=1)
+    coef, *_ = np.linalg.lstsq(X, d, rcond=None)
     return np.asarray(X @ coef)
 
 
@@ -377,10 +372,9 @@ def aided_positions(
 
     The accelerometer, turned into the world by the Vicon's attitude (the aided one when the
     rotations were aided), gravity added, is integrated twice per stretch (between IMU faults
-    and Vicon gaps); the difference to the Vicon's IMU-frame position, less its trend (an
-    offset, a velocity, a constant acceleration and a body-frame accelerometer bias per
-    stretch), is low-passed and the rest taken from the integration: the Vicon's noise goes,
-    the motion stays.
+    and Vicon gaps); the difference to the Vicon's IMU-frame position, less its trend (a
+    quadratic per stretch: offset, velocity, constant acceleration), is low-passed and the
+    rest taken from the integration: the Vicon's noise goes, the motion stays.
 
     Args:
         vicon: Re-timed Vicon samples (``valid`` marks those to use; others are kept as is).
@@ -410,8 +404,10 @@ def aided_positions(
     p_I = vicon.p[use] + R_v @ np.asarray(p_HI, np.float64)  # IMU origin, by the Vicon
     ids = _stretch_ids(t_v, t_imu, _imu_faults(t_imu, ok), max_gap_s)
     # The attitude at the IMU samples between the Vicon's (aided: smooth, gyro-shaped).
-    R_WI = so3.quat_to_matrix(_at_times(t_v, so3.canonical_sign(q_v), t_imu)) @ R_HI
-    force = np.einsum("kij,kj->ki", R_WI, np.where(ok[:, None], acc, 0.0))
+    q_WI = so3.quat_multiply(
+        _at_times(t_v, so3.canonical_sign(q_v), t_imu), so3.matrix_to_quat(R_HI)
+    )
+    force = so3.quat_rotate(q_WI, np.where(ok[:, None], acc, 0.0))
     force[:, 2] -= gravity
     p_new = np.array(vicon.p, dtype=np.float64, copy=True)
     rows = np.flatnonzero(use)
@@ -425,13 +421,10 @@ def aided_positions(
         ti = t_imu[span]
         v_dr = _cumulative_trapezoid(force[span], ti)
         p_dr = _cumulative_trapezoid(v_dr, ti)
-        drift_1 = _cumulative_trapezoid(R_WI[span], ti)
-        drift_2 = _cumulative_trapezoid(drift_1, ti)
         at = t_v[sel]
         p_at = _hermite(ti, p_dr, v_dr, at)
-        drift = _hermite(ti, drift_2, drift_1, at)
         d = p_I[sel] - p_at
-        trend = _trend(at - at.mean(), drift, d)
+        trend = _trend(at - at.mean(), d)
         low, done, n = _lowpass_stretches(at, d - trend, np.zeros(at.shape[0], int), cutoff_hz)
         if not done.all():
             continue

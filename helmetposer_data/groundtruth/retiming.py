@@ -239,10 +239,12 @@ def _lower_envelope(k: np.ndarray, t: np.ndarray) -> tuple[float, float]:
     """``a + b k`` through the low quantile of the stamps, block by block (least latency)."""
     a, b = np.polyfit(k, t, 1)[::-1]
     residual = t - (a + b * k)
-    blocks = np.array_split(np.arange(k.size), max(1, k.size // ARRIVAL_BLOCK))
-    centre = np.array([k[i].mean() for i in blocks])
-    low = np.array([np.quantile(residual[i], ARRIVAL_QUANTILE) for i in blocks])
-    if centre.size < 2:
+    n_blocks = max(1, k.size // ARRIVAL_BLOCK)
+    size = k.size // n_blocks  # the last few stamps beyond n_blocks * size are left out
+    shape = (n_blocks, size)
+    centre = k[: n_blocks * size].reshape(shape).mean(axis=1)
+    low = np.quantile(residual[: n_blocks * size].reshape(shape), ARRIVAL_QUANTILE, axis=1)
+    if n_blocks < 2:
         return float(a + low[0]), float(b)
     da, db = np.polyfit(centre, low, 1)[::-1]
     return float(a + da), float(b + db)
