@@ -55,6 +55,19 @@ MIN_STRETCH_SAMPLES = 16
 _BLOCK = 64
 
 
+def _summary(
+    aided: np.ndarray, cutoff_hz: float, n_stretches: int, reason: str
+) -> dict[str, object]:
+    """The summary fields both kinds share."""
+    return {
+        "applied": not reason,
+        "cutoff_hz": round(cutoff_hz, 3),
+        "share_aided": round(float(aided.mean()) if aided.size else 0.0, 4),
+        "n_stretches": n_stretches,
+        "reason": reason,
+    }
+
+
 @dataclass(frozen=True)
 class AidedRotations:
     """The Vicon with IMU-aided rotations, and what was done.
@@ -81,13 +94,9 @@ class AidedRotations:
     def summary(self) -> dict[str, object]:
         """JSON-friendly summary (``GroundTruth.report["vicon_aiding"]["rotations"]``)."""
         return {
-            "applied": not self.reason,
-            "cutoff_hz": round(self.cutoff_hz, 3),
-            "share_aided": round(float(self.aided.mean()) if self.aided.size else 0.0, 4),
+            **_summary(self.aided, self.cutoff_hz, self.n_stretches, self.reason),
             "bias_gyro_rad_s": [round(float(b), 6) for b in self.bias_gyro],
             "max_delta_mrad": round(1e3 * self.max_delta_rad, 3),
-            "n_stretches": self.n_stretches,
-            "reason": self.reason,
         }
 
 
@@ -317,12 +326,8 @@ class AidedPositions:
     def summary(self) -> dict[str, object]:
         """JSON-friendly summary (``GroundTruth.report["vicon_aiding"]["positions"]``)."""
         return {
-            "applied": not self.reason,
-            "cutoff_hz": round(self.cutoff_hz, 3),
-            "share_aided": round(float(self.aided.mean()) if self.aided.size else 0.0, 4),
+            **_summary(self.aided, self.cutoff_hz, self.n_stretches, self.reason),
             "max_residual_mm": round(1e3 * self.max_residual_m, 3),
-            "n_stretches": self.n_stretches,
-            "reason": self.reason,
         }
 
 
