@@ -247,3 +247,12 @@ def test_vicon_aiding_values() -> None:
     assert aiding_cycles((3, None)) == (3.0, None)
     assert aiding_cycles(None) == (None, None)
     assert GroundTruthConfig().fingerprint() != GroundTruthConfig(vicon_aiding=None).fingerprint()
+
+
+def test_vicon_aiding_survives_a_settings_file() -> None:
+    import json
+
+    config = GroundTruthConfig(vicon_aiding=(2.0, None))
+    back = GroundTruthConfig.from_dict(json.loads(json.dumps(config.to_dict())))
+    assert back == config and back.fingerprint() == config.fingerprint()
+    assert aiding_cycles(back.vicon_aiding) == (2.0, None)
