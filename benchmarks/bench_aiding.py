@@ -9,7 +9,9 @@ them), every other setting at its default:
   denoised track's against the rest-phase gyro (``tests/support/broad.py``) [mrad/s], and
   the share of windows invalid for non-gap reasons; issue 14's right-hand column beside it.
 - ``--euroc``: real EuRoC V1_02 (``tests/test_real_euroc_labels.py``'s reference and
-  statistic), gyro [mrad/s] and acc [m/s^2], identity / estimated calibration.
+  statistic), gyro [mrad/s] and acc [m/s^2], identity / estimated calibration; with the
+  identity calibration also the median label minus the median reference per axis and the
+  tilt decision.
 - ``--twin``: realistic twins (``--sequences``, ``--duration``, ``--seed``), both IMUs, the
   recording and its noise-only variant, label RMS against the delivered truth
   (``synthetic.labels.delivered_truth``): gyro [mrad/s], acc [m/s^2].
@@ -105,7 +107,16 @@ def euroc(settings: list[Setting]) -> None:
             gyro = 1e3 * _rms(gt.biases.bias_gyro[v] - ref[v, :3])
             acc = _rms(gt.biases.bias_acc[v] - ref[v, 3:])
             cells.append(f"{gyro:.3f} / {acc:.4f}")
-        print(f"  vicon_aiding={_name(aiding):9} " + " | ".join(cells))
+            if calibration is not None:  # identity: the medians of docs/GROUNDTRUTH.md section 5
+                diff = np.median(gt.biases.bias_gyro[v], 0) - np.median(ref[:, :3], 0)
+                diff_acc = np.median(gt.biases.bias_acc[v], 0) - np.median(ref[:, 3:], 0)
+                tilt = gt.report["world_tilt"]
+                medians = (
+                    f"  median minus reference gyro {np.array2string(diff, precision=6)} rad/s, "
+                    f"acc {np.array2string(diff_acc, precision=4)} m/s^2; tilt applied "
+                    f"{tilt.get('applied')} (1-sigma {tilt.get('std_deg', float('nan')):.3f} deg)"
+                )
+        print(f"  vicon_aiding={_name(aiding):9} " + " | ".join(cells) + medians)
 
 
 def twin(settings: list[Setting], sequences: list[str], duration: float, seed: int) -> None:
