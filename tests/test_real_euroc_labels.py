@@ -6,8 +6,8 @@ and estimated calibration. The bounds are the issue's criterion itself ("per-win
 reference not worse than" main a2451b2), i.e. a2451b2's figures measured with this same
 reference and statistic (``git archive a2451b2``, this test's computation):
 gyro 3.31 / 2.77 mrad/s, acc 0.0588 / 0.0597 m/s^2 (identity / estimated calibration).
-Measured with the IMU-aided Vicon (pipeline version 5): gyro 2.32 / 1.54, acc 0.0586 /
-0.0593 (``python benchmarks/bench_aiding.py --euroc``; version 4 missed the acc by 1 %).
+Measured with the IMU-aided Vicon (pipeline version 5): gyro 2.32 / 1.54, acc 0.0587 /
+0.0594 (``python benchmarks/bench_aiding.py --euroc``; version 4 missed the acc by 1 %).
 """
 
 from __future__ import annotations
