@@ -26,7 +26,7 @@ share of excited elements within 2 standard errors of the truth in the calibrati
 Usage:
     python benchmarks/bench_intrinsics.py [--duration 300] [--repeat 5] [--segment-s 2]
     python benchmarks/bench_intrinsics.py --accuracy [--seeds 4]
-    python benchmarks/bench_intrinsics.py --coverage 20 [--duration 120] [--smooth]
+    python benchmarks/bench_intrinsics.py --coverage 20 [--duration 120] [--smooth] [--per-element]
     python benchmarks/bench_intrinsics.py --coverage 30 --duration 120 --train \
         [--without g_sensitivity]  # the diagnosis: own recordings, one effect off
     python benchmarks/bench_intrinsics.py --chain 8 --duration 120 --train-seed 4100 \
@@ -212,6 +212,7 @@ def coverage(args: argparse.Namespace) -> None:
     z2: dict[tuple[str, str], list[float]] = {}
     held: dict[tuple[str, str], int] = {}
     offsets: dict[str, list[np.ndarray]] = {}
+    per_element: dict[tuple[str, str], list[tuple[str, np.ndarray]]] = {}
     with tempfile.TemporaryDirectory() as folder:
         for k in range(args.coverage):
             seq, seed = sequences[k % len(sequences)], 100 * k + k // len(sequences)
@@ -229,6 +230,9 @@ def coverage(args: argparse.Namespace) -> None:
                     held[key] = held.get(key, 0) + len(est.held)
                     z = (est.E - framed[sensor]) / est.standard_error  # type: ignore[index]
                     z2.setdefault(key, []).extend((z[est.excited] ** 2).tolist())
+                    per_element.setdefault(key, []).append(
+                        (seq[-1], np.where(est.excited, z, np.nan))
+                    )
                     counts = coverage_counts(est, framed[sensor])  # type: ignore[index]
                     for name, (inside, n) in counts.items():
                         cell = within.setdefault((imu, sensor, name), [0, 0])
@@ -263,6 +267,29 @@ def coverage(args: argparse.Namespace) -> None:
         worst = " / ".join(f"{v:.4f}" for v in np.abs(off).max(axis=0))
         mean = " / ".join(f"{v:+.4f}" for v in off.mean(axis=0))
         print(f"| {imu} | {worst} | {mean} |")
+    if args.per_element:
+        _print_per_element(per_element)
+
+
+def _print_per_element(per_element: dict[tuple[str, str], list[tuple[str, np.ndarray]]]) -> None:
+    """Mean and RMS z of every element over the recordings, and the RMS z per motion."""
+    print("\nPer element: mean z / RMS z over the recordings, rows xx xy xz / yx .. / zx ..\n")
+    print("| IMU | sensor | mean z | RMS z | RMS z walk / run / stairs |")
+    print("| --- | --- | --- | --- | --- |")
+    for (imu, sensor), items in per_element.items():
+        zs = np.stack([z for _, z in items])
+        mean, rms_z = np.nanmean(zs, axis=0), np.sqrt(np.nanmean(zs**2, axis=0))
+        rows = [" ".join(f"{v:+.2f}" for v in row) for row in mean]
+        rms_rows = [" ".join(f"{v:.2f}" for v in row) for row in rms_z]
+        motions = []
+        for motion in "wrc":
+            chosen = [z for m, z in items if m == motion]
+            value = np.sqrt(np.nanmean(np.stack(chosen) ** 2)) if chosen else float("nan")
+            motions.append(f"{value:.2f}")
+        print(
+            f"| {imu} | {sensor} | {' / '.join(rows)} | {' / '.join(rms_rows)} | "
+            f"{' / '.join(motions)} |"
+        )
 
 
 def _accel_fit(
@@ -461,6 +488,9 @@ def main() -> None:
     parser.add_argument("--coverage", type=int, default=0, help="twin recordings (0: off)")
     parser.add_argument("--smooth", action="store_true", help="coverage on the smooth motion")
     parser.add_argument("--without", default="", help="coverage: twin effects off (a,b,...)")
+    parser.add_argument(
+        "--per-element", action="store_true", help="coverage: mean / RMS z of every element"
+    )
     parser.add_argument(
         "--train", action="store_true", help="coverage on G_*, H_*, seeds 9000 + 53 k"
     )
