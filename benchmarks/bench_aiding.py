@@ -41,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from helmetposer_data import synthetic
 from helmetposer_data.bag import read_sequence
+from helmetposer_data.config import Aiding as Setting
 from helmetposer_data.config import GroundTruthConfig
 from helmetposer_data.groundtruth import compute_ground_truth
 from helmetposer_data.groundtruth.calibration import Calibration
@@ -57,9 +58,6 @@ ACC_UNITS = {"livox": "g", "vectornav": "m/s^2"}
 
 def _rms(diff: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
-
-
-Setting = float | tuple[float | None, float | None] | None
 
 
 def _config(aiding: Setting, gravity: float) -> GroundTruthConfig:

@@ -102,12 +102,33 @@ def test_the_shared_front_fits_the_vicon_once_per_recording(
             compute_ground_truth(imu, recorded.vicon, config, vicon_front=front)
         counts.append(len(calls))
     n_imus = len(recorded.imus)
-    # Without sharing every IMU fits the screen's and the calibration's Vicon, its own
-    # "auto" fit and the fit of its gyro-aided rotations; shared, the first two once, the
-    # "auto" fit once per distinct set of confirmed samples (one here: both IMUs confirm the
-    # same intervals), and the aided fit once per IMU (it holds that IMU's gyro).
-    assert counts[0] == 4 * n_imus
-    assert counts[1] == 3 + n_imus
+    # Without sharing every IMU fits the screen's and the calibration's Vicon and the fit of
+    # its IMU-aided Vicon (positions and rotations aided: no "auto" fit is needed); shared,
+    # the first two once and the aided fit once per IMU (it holds that IMU's measurements).
+    assert counts[0] == 3 * n_imus
+    assert counts[1] == 2 + n_imus
+
+
+def test_the_auto_fit_is_shared_where_a_kind_is_left_unaided(
+    recorded: RecordedSequence, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = replace(CONFIGS[0], vicon_aiding=(None, 2.0))  # positions at the "auto" cut-off
+    calls: list[object] = []
+    fit = _stages.fit_vicon
+
+    def counting(*args: object, **kwargs: object) -> object:
+        calls.append(kwargs.get("smoothing"))
+        return fit(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(_stages, "fit_vicon", counting)
+    front = vicon_front(recorded.vicon, config)
+    for imu in recorded.imus.values():
+        gt = compute_ground_truth(imu, recorded.vicon, config, vicon_front=front)
+        assert gt.report["vicon_smoothing_hz"][1] is None  # the rotations aided
+        assert gt.report["vicon_smoothing_hz"][0] is not None  # the positions' "auto"
+    # Screen and calibration fits, the "auto" fit once (both IMUs confirm the same
+    # intervals), the aided fit once per IMU.
+    assert len(calls) == 3 + len(recorded.imus)
 
 
 def test_the_fused_exponential_and_right_jacobian_are_the_separate_ones() -> None:

@@ -499,20 +499,33 @@ def confirmed(front: Front, calibration: Calibration, config: GroundTruthConfig)
             all_valid = front.vicon_all.valid
             valid = np.ones(vicon.t.shape, bool) if all_valid is None else all_valid.astype(bool)
             vicon = ViconArrays.of(front.vicon_all, valid=valid & ~screen.inside(vicon.t))
-        spline = _fit(front, vicon, config, config.vicon_smoothing_hz)
         aiding = None
         if aiding_cycles(config.vicon_aiding) != (None, None):
             aiding = _aided(front, vicon, calibration, config)
-            if aiding.rotations_aided or aiding.positions_aided:
-                position_hz, rotation_hz = spline.smoothing
-                smoothing = (
-                    None if aiding.positions_aided else position_hz,
-                    None if aiding.rotations_aided else rotation_hz,
-                )
-                spline = fit_vicon(aiding.vicon, max_gap_s=config.max_gap_s, smoothing=smoothing)
+        spline = _ground_truth_fit(front, vicon, aiding, config)
     except InterpolationError as exc:
         raise GroundTruthError(f"{front.where}: {exc}") from exc
     return replace(front, vicon_rt=vicon, spline=spline, screen=screen, aiding=aiding)
+
+
+def _ground_truth_fit(
+    front: Front, vicon: ViconArrays, aiding: AidedVicon | None, config: GroundTruthConfig
+) -> ViconSpline:
+    """The ground truth's fit: the aided kinds as they are, the others at their cut-offs.
+
+    The ``vicon_smoothing_hz`` fit of the confirmed Vicon is made only where a kind is left
+    unaided: its cut-off is that kind's (shared by a recording's IMUs, ``ViconFront``).
+    """
+    positions = aiding is not None and aiding.positions_aided
+    rotations = aiding is not None and aiding.rotations_aided
+    if aiding is None or not (positions or rotations):
+        return _fit(front, vicon, config, config.vicon_smoothing_hz)
+    position_hz: float | None = None
+    rotation_hz: float | None = None
+    if not (positions and rotations):
+        position_hz, rotation_hz = _fit(front, vicon, config, config.vicon_smoothing_hz).smoothing
+    smoothing = (None if positions else position_hz, None if rotations else rotation_hz)
+    return fit_vicon(aiding.vicon, max_gap_s=config.max_gap_s, smoothing=smoothing)
 
 
 def _aided(
@@ -520,6 +533,7 @@ def _aided(
 ) -> AidedVicon:
     """The confirmed Vicon aided by this IMU (``aiding``): cycles per window to Hz."""
     t_imu = calibration.vicon_time(front.imu_clock.t)
+    imu_ok, _ = _mark_imu_dropouts(t_imu, front.sample_ok)
     window_s = config.window_intervals * float(np.median(np.diff(t_imu)))
     position, rotation = aiding_cycles(config.vicon_aiding)
     cutoffs = (
@@ -531,7 +545,7 @@ def _aided(
         t_imu,
         front.gyro,
         front.acc,
-        front.sample_ok,
+        imu_ok,
         calibration.R_HI,
         calibration.p_HI,
         config.gravity,

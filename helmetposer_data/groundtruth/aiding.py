@@ -28,9 +28,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.integrate import cumulative_trapezoid
+from scipy.interpolate import CubicHermiteSpline
 
 from helmetposer_data import so3
-from helmetposer_data.groundtruth._model import IMU_GAP_FACTOR
 from helmetposer_data.groundtruth.interpolation import InterpolationError, lowpass
 from helmetposer_data.streams import ViconArrays
 
@@ -158,14 +159,6 @@ def _stretch_ids(
     return np.cumsum(new)
 
 
-def _imu_faults(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """(N,) samples after which the dead reckoning cannot be trusted (bad sample, dropout)."""
-    dt = np.diff(t)
-    gap = np.zeros(t.shape[0], bool)
-    gap[:-1] = dt > IMU_GAP_FACTOR * np.median(dt)
-    return ~ok | gap
-
-
 def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a^-1 b`` of unit quaternions."""
     return so3.quat_multiply(so3.quat_conjugate(a), b)
@@ -196,8 +189,7 @@ def _drift_fit(
     ``I(t) = int R_WI dt`` (M,3,3): a bias b turns the reckoning by ``Exp(-I b)`` in the
     world frame (first order).
     """
-    dt = np.diff(t_v)[:, None, None]
-    integral = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(0.5 * (R_v[1:] + R_v[:-1]) * dt, 0)])
+    integral = cumulative_trapezoid(R_v, t_v, axis=0, initial=0.0)
     # Frisch-Waugh: the stretch constants out by demeaning both sides per stretch.
     y, X = delta.copy(), -integral
     for s in np.unique(ids):
@@ -246,7 +238,8 @@ def aided_rotations(
         vicon: Re-timed Vicon samples (``valid`` marks those to use; others are kept as is).
         t_imu: (N,) IMU sample times on the Vicon clock (``Calibration.vicon_time``) [s].
         gyro: (N,3) measured angular rate in the IMU frame [rad/s].
-        imu_ok: (N,) usable IMU samples (bad ones restart the dead reckoning).
+        imu_ok: (N,) usable IMU samples, both samples around a dropout marked unusable
+            (``_stages._mark_imu_dropouts``): the dead reckoning restarts at each.
         R_HI: (3,3) IMU frame in the helmet (Vicon body) frame.
         cutoff_hz: Low-pass cut-off of the Vicon-vs-gyro difference [Hz].
         max_gap_s: Vicon gaps longer than this split the stretches.
@@ -270,7 +263,7 @@ def aided_rotations(
     t_v = vicon.t[use]
     q_HI = so3.matrix_to_quat(R_HI)
     q_v = so3.quat_multiply(vicon.q_wxyz[use], q_HI)  # world <- IMU, by the Vicon
-    ids = _stretch_ids(t_v, t_imu, _imu_faults(t_imu, ok), max_gap_s)
+    ids = _stretch_ids(t_v, t_imu, ~ok, max_gap_s)
     bias = _median_bias(q_v, _at_times(t_imu, dead_reckoning(t_imu, gyro, np.zeros(3)), t_v), t_v)
     q_d = _at_times(t_imu, dead_reckoning(t_imu, gyro, bias), t_v)
     _, delta = _deltas(q_v, q_d, ids)
@@ -331,24 +324,6 @@ class AidedPositions:
         }
 
 
-def _cumulative_trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``int_t0^t y`` at every sample (trapezoid rule), along the first axis."""
-    out = np.zeros_like(y)
-    dt = np.diff(t).reshape((-1,) + (1,) * (y.ndim - 1))
-    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * dt, axis=0)
-    return out
-
-
-def _hermite(t: np.ndarray, p: np.ndarray, v: np.ndarray, t_query: np.ndarray) -> np.ndarray:
-    """Cubic Hermite interpolation of ``p`` (N,D) with derivative ``v`` at ``t_query``."""
-    i = np.clip(np.searchsorted(t, t_query) - 1, 0, t.shape[0] - 2)
-    h = (t[i + 1] - t[i]).reshape((-1,) + (1,) * (p.ndim - 1))
-    s = (t_query - t[i]).reshape(h.shape) / h
-    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-    return np.asarray(h00 * p[i] + h10 * h * v[i] + h01 * p[i + 1] + h11 * h * v[i + 1])
-
-
 def _trend(tt: np.ndarray, d: np.ndarray) -> np.ndarray:
     """The least-squares quadratic of ``d`` (n,3) in ``tt`` per axis.
 
@@ -385,7 +360,7 @@ def aided_positions(
         vicon: Re-timed Vicon samples (``valid`` marks those to use; others are kept as is).
         t_imu: (N,) IMU sample times on the Vicon clock [s].
         acc: (N,3) measured specific force in the IMU frame [m/s^2].
-        imu_ok: (N,) usable IMU samples (bad ones end a stretch).
+        imu_ok: (N,) usable IMU samples, dropouts marked (bad ones end a stretch).
         R_HI: (3,3) IMU frame in the helmet frame.
         p_HI: (3,) IMU origin in the helmet frame [m].
         gravity: Gravity magnitude [m/s^2] (a level world: a tilt is part of the trend).
@@ -407,7 +382,7 @@ def aided_positions(
     q_v = vicon.q_wxyz[use]
     R_v = so3.quat_to_matrix(q_v)
     p_I = vicon.p[use] + R_v @ np.asarray(p_HI, np.float64)  # IMU origin, by the Vicon
-    ids = _stretch_ids(t_v, t_imu, _imu_faults(t_imu, ok), max_gap_s)
+    ids = _stretch_ids(t_v, t_imu, ~ok, max_gap_s)
     # The attitude at the IMU samples between the Vicon's (aided: smooth, gyro-shaped).
     q_WI = so3.quat_multiply(
         _at_times(t_v, so3.canonical_sign(q_v), t_imu), so3.matrix_to_quat(R_HI)
@@ -424,10 +399,10 @@ def aided_positions(
             continue
         span = (t_imu >= t_v[sel[0]] - 0.05) & (t_imu <= t_v[sel[-1]] + 0.05)
         ti = t_imu[span]
-        v_dr = _cumulative_trapezoid(force[span], ti)
-        p_dr = _cumulative_trapezoid(v_dr, ti)
+        v_dr = cumulative_trapezoid(force[span], ti, axis=0, initial=0.0)
+        p_dr = cumulative_trapezoid(v_dr, ti, axis=0, initial=0.0)
         at = t_v[sel]
-        p_at = _hermite(ti, p_dr, v_dr, at)
+        p_at = CubicHermiteSpline(ti, p_dr, v_dr, axis=0)(at)
         d = p_I[sel] - p_at
         trend = _trend(at - at.mean(), d)
         low, done, n = _lowpass_stretches(at, d - trend, np.zeros(at.shape[0], int), cutoff_hz)
@@ -495,7 +470,7 @@ def aid_vicon(
         t_imu: (N,) IMU sample times on the Vicon clock [s].
         gyro: (N,3) measured angular rate [rad/s].
         acc: (N,3) measured specific force [m/s^2].
-        imu_ok: (N,) usable IMU samples.
+        imu_ok: (N,) usable IMU samples, both samples around a dropout marked unusable.
         R_HI: (3,3) IMU frame in the helmet frame.
         p_HI: (3,) IMU origin in the helmet frame [m].
         gravity: Gravity magnitude [m/s^2].
