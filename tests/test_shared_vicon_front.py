@@ -82,10 +82,8 @@ def test_a_front_of_another_stream_or_other_settings_is_not_used(
     _assert_same_truth(compute_ground_truth(imu, vicon, config, vicon_front=front), expected)
 
 
-def test_the_shared_front_fits_the_vicon_once_per_recording(
-    recorded: RecordedSequence, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    config = CONFIGS[0]
+def _count_fits(monkeypatch: pytest.MonkeyPatch) -> list[object]:
+    """The smoothing argument of every ``fit_vicon`` call the stages make from now on."""
     calls: list[object] = []
     fit = _stages.fit_vicon
 
@@ -94,6 +92,14 @@ def test_the_shared_front_fits_the_vicon_once_per_recording(
         return fit(*args, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(_stages, "fit_vicon", counting)
+    return calls
+
+
+def test_the_shared_front_fits_the_vicon_once_per_recording(
+    recorded: RecordedSequence, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = CONFIGS[0]
+    calls = _count_fits(monkeypatch)
     counts = []
     for shared in (False, True):
         calls.clear()
@@ -113,14 +119,7 @@ def test_the_auto_fit_is_shared_where_a_kind_is_left_unaided(
     recorded: RecordedSequence, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     config = replace(CONFIGS[0], vicon_aiding=(None, 2.0))  # positions at the "auto" cut-off
-    calls: list[object] = []
-    fit = _stages.fit_vicon
-
-    def counting(*args: object, **kwargs: object) -> object:
-        calls.append(kwargs.get("smoothing"))
-        return fit(*args, **kwargs)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(_stages, "fit_vicon", counting)
+    calls = _count_fits(monkeypatch)
     front = vicon_front(recorded.vicon, config)
     for imu in recorded.imus.values():
         gt = compute_ground_truth(imu, recorded.vicon, config, vicon_front=front)
