@@ -9,6 +9,8 @@ helmet frame rotated and shifted from the IMU's, with white noise.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -256,3 +258,23 @@ def test_vicon_aiding_survives_a_settings_file() -> None:
     back = GroundTruthConfig.from_dict(json.loads(json.dumps(config.to_dict())))
     assert back == config and back.fingerprint() == config.fingerprint()
     assert aiding_cycles(back.vicon_aiding) == (2.0, None)
+
+
+def test_the_prepare_summary_says_what_was_aided_and_why_not() -> None:
+    from helmetposer_data.cache import ImuSummary
+    from helmetposer_data.prepare.summary import _aiding
+
+    summary = ImuSummary(1, 0, 0.0, 0.0, 0.0, 1.0, None, None)
+    assert _aiding(summary) == ""  # a file from before pipeline version 5
+    truth = _truth()
+    n = truth["t_imu"].size
+    wrong = Rotation.from_euler("x", 90, degrees=True).as_matrix() @ R_HI
+    aided = aid_vicon(
+        _vicon(truth, 0.0), truth["t_imu"], truth["gyro"], truth["acc"], np.ones(n, bool),
+        wrong, P_HI, GRAVITY, (4.0, CUTOFF_HZ), 0.1,
+    )  # fmt: skip
+    text = _aiding(replace(summary, vicon_aiding=aided.summary()))
+    # The positions would turn the accelerometer by those rotations: not aided either.
+    assert text.startswith("Vicon aided: positions NOT aided (the rotations were not aided: ")
+    assert "rotations NOT aided (" in text and "frames, clocks or the IMU disagree" in text
+    np.testing.assert_array_equal(aided.vicon.p, truth["p_WH"])  # the Vicon's, untouched

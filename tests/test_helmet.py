@@ -340,6 +340,7 @@ def test_cli_prints_the_dataset_summary(
     assert prepare.main([*args, "--quiet"]) == 0  # up to date: nothing rebuilt
     out = capsys.readouterr().out
     assert "A_w  livox:" in out and "tilt" in out and "ppm" in out and "jitter removed" in out
+    assert "Vicon aided: positions at 4.0 Hz, rotations at 4.0 Hz" in out
     assert "intrinsics scale gyro [" in out and "helmet calibration over 3 recordings" in out
     assert prepare.main(["--root", str(twin_root), "--corrected-labels", "-q"]) == 2
     assert "needs intrinsics='estimate'" in capsys.readouterr().err

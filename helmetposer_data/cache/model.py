@@ -309,6 +309,8 @@ class ImuSummary:
         intrinsics: The recording's intrinsics report (``report["intrinsics"]``) or None.
         derived: What prepare gave the IMU from other recordings (``PreparedImu.derived``).
         gravity: Gravity magnitude the labels were computed with [m/s^2] (the settings').
+        vicon_aiding: ``report["vicon_aiding"]`` (per kind, ``positions`` / ``rotations``:
+            applied, cut-off, reason); empty in files from before pipeline version 5.
     """
 
     windows: int
@@ -329,6 +331,7 @@ class ImuSummary:
     intrinsics: dict[str, object] | None = None
     derived: dict[str, object] = field(default_factory=dict)
     gravity: float = float("nan")
+    vicon_aiding: dict[str, object] = field(default_factory=dict)
 
     @property
     def calibration_source(self) -> str:

@@ -198,6 +198,7 @@ def _imu_summary(group: h5py.Group) -> ImuSummary:
         intrinsics=_mapping(intrinsics) if isinstance(intrinsics, dict) else None,
         derived=read_derived(group),
         gravity=_number(_json_attr(group, "config_json").get("gravity")),
+        vicon_aiding=_mapping(report.get("vicon_aiding")),
     )
 
 

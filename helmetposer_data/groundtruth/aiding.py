@@ -486,7 +486,13 @@ def aid_vicon(
         rotations = aided_rotations(vicon, t_imu, gyro, imu_ok, R_HI, rotation_hz, max_gap_s)
         if not rotations.reason:
             vicon = rotations.vicon
-    if position_hz is not None:
+    if position_hz is not None and rotations is not None and rotations.reason:
+        # The positions turn the accelerometer by these rotations: what kept the rotations
+        # from being aided (frames, clocks) would put the wrong motion into the positions.
+        none = np.zeros(vicon.t.shape, bool)
+        reason = f"the rotations were not aided: {rotations.reason}"
+        positions = AidedPositions(vicon, none, position_hz, float("nan"), 0, reason)
+    elif position_hz is not None:
         positions = aided_positions(
             vicon, t_imu, acc, imu_ok, R_HI, p_HI, gravity, position_hz, max_gap_s
         )

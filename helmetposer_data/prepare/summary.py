@@ -135,6 +135,24 @@ def _reasons(s: ImuSummary) -> str:
     return f" ({', '.join(counts)})" if counts else ""
 
 
+def _aiding(s: ImuSummary) -> str:
+    """``Vicon aided ...``: per kind its cut-off, or why it was not aided (never silent)."""
+    parts = []
+    for kind in ("positions", "rotations"):
+        done = s.vicon_aiding.get(kind)
+        if not isinstance(done, Mapping):
+            continue
+        if done.get("applied"):
+            parts.append(f"{kind} at {_number_text(done.get('cutoff_hz'))} Hz")
+        elif done.get("reason") != "off":
+            parts.append(f"{kind} NOT aided ({done.get('reason')})")
+    return "Vicon aided: " + ", ".join(parts) if parts else ""
+
+
+def _number_text(value: object) -> str:
+    return f"{value:.1f}" if isinstance(value, (int, float)) else "?"
+
+
 def _imu_line(name: str, s: ImuSummary) -> str:
     jitter = "/".join(f"{s.jitter_removed_ms.get(k, 0.0):.2f}" for k in ("imu", "vicon"))
     tilt = f"{s.tilt_deg:.3f} deg" if s.tilt_angles_deg else "not applied"
@@ -147,6 +165,9 @@ def _imu_line(name: str, s: ImuSummary) -> str:
         f"{s.lever_arm_cm:.1f} cm, quality {s.quality:.3f}",
         f"gravity {s.gravity:.4f} m/s^2",
     ]
+    aiding = _aiding(s)
+    if aiding:
+        parts.append(aiding)
     if s.intrinsics is not None:
         parts.append(
             f"intrinsics scale gyro {_scale(s.intrinsics.get('gyro'))}, "
