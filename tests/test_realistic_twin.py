@@ -86,7 +86,8 @@ def test_labels_match_the_delivered_truth_within_15_percent_of_the_noise_floor(
     cap = edge_floor(run["noise"]["truth"], imu)[kind]
     assert (floor < (0.3 if kind == "acc" else 0.6) * cap).all(), (kind, floor, cap)
     diff = _versus_truth(run, "main", imu, kind, valid)
-    # Issue 14's target. Measured (seed 0, 120 s): acc 1.009 (livox) / 1.018 (vectornav), gyro
+    # Issue 14's target. Measured (seed 0, 120 s; `python benchmarks/bench_realistic_floor.py`
+    # prints these figures): acc 1.009 (livox) / 1.018 (vectornav), gyro
     # 1.001 / 1.001; floors 0.0102 / 0.0090 m/s^2 and 1.13 / 1.12 mrad/s pooled over the axes
     # (the VN-100's arrival stamps re-timed: without, its acc ratio is 1.26).
     assert _pooled(diff, valid) < 1.15 * _pooled(floor[None, :], np.ones(1, bool)), (
