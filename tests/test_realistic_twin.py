@@ -89,7 +89,7 @@ def test_labels_match_the_delivered_truth_within_15_percent_of_the_noise_floor(
     # Issue 14's target. Measured (seed 0, 120 s; `python benchmarks/bench_realistic_floor.py`
     # prints these figures): acc 1.009 (livox) / 1.018 (vectornav), gyro
     # 1.001 / 1.001; floors 0.0102 / 0.0090 m/s^2 and 1.13 / 1.12 mrad/s pooled over the axes
-    # (the VN-100's arrival stamps re-timed: without, its acc ratio is 1.26).
+    # (with the VN-100's arrival stamps re-timed; before that, this test measured 1.26).
     assert _pooled(diff, valid) < 1.15 * _pooled(floor[None, :], np.ones(1, bool)), (
         kind,
         rms(diff, valid),
