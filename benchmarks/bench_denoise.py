@@ -258,7 +258,8 @@ BIN_ORDER = (
 
 
 def twin_table(duration: float, seeds: list[int]) -> list[str]:
-    root = Path(tempfile.mkdtemp(prefix="bench_denoise_"))
+    scratch = tempfile.TemporaryDirectory(prefix="bench_denoise_")  # deleted on return
+    root = Path(scratch.name)
     collected: dict[str, dict[str, list[np.ndarray]]] = {imu: {} for imu in IMUS}
     for seed in seeds:
         for sequence_id in ("A_w", "A_r", "B_c"):
@@ -350,7 +351,8 @@ def _twin_cells(data: np.ndarray) -> str:
 def sweep_table(duration: float, seed: int) -> list[str]:
     """The causal track's time constant: ``prev_bias`` against the effective error and target."""
     constants = (2.5, 5.0, SIGMA / np.sqrt(2), SIGMA, np.sqrt(np.pi) * SIGMA)
-    root = Path(tempfile.mkdtemp(prefix="bench_denoise_sweep_"))
+    scratch = tempfile.TemporaryDirectory(prefix="bench_denoise_sweep_")  # deleted on return
+    root = Path(scratch.name)
     rows = [
         "| sequence | IMU | vs | " + " | ".join(f"T {c:.1f} s" for c in constants) + " |",
         "| --- | --- | --- |" + " ---: |" * len(constants),

@@ -125,7 +125,8 @@ def python_pass(t, acc, gyro, windows, bias_acc, bias_gyro):
 
 
 def run_speed(args) -> str:
-    root = Path(tempfile.mkdtemp(prefix="bench_gt_"))
+    scratch = tempfile.TemporaryDirectory(prefix="bench_gt_")  # deleted on return
+    root = Path(scratch.name)
     paths = synthetic.generate_sequence(root, args.sequence, duration_s=args.duration)
     t_read, recording = best_of(
         args.repeat, read_sequence, paths.bag, IMUS, "/vicon/helmet", acc_units=ACC_UNITS
@@ -225,7 +226,8 @@ def _rms(x, valid):
 
 
 def run_accuracy(args) -> str:
-    root = Path(tempfile.mkdtemp(prefix="bench_gt_acc_"))
+    scratch = tempfile.TemporaryDirectory(prefix="bench_gt_acc_")  # deleted on return
+    root = Path(scratch.name)
     labels = [
         "| sequence | IMU | twin | scheme | window gyro [rad/s] | window acc [m/s^2] | "
         "denoised gyro | denoised acc | valid |",
@@ -308,7 +310,8 @@ def run_accuracy(args) -> str:
 
 def run_smoothing_sweep(args) -> str:
     """Per-window label error against the Vicon smoothing setting (livox, known calibration)."""
-    root = Path(tempfile.mkdtemp(prefix="bench_gt_smooth_"))
+    scratch = tempfile.TemporaryDirectory(prefix="bench_gt_smooth_")  # deleted on return
+    root = Path(scratch.name)
     settings = [None, 4.0, 6.0, 8.0, (8.0, 6.0), 12.0, "auto"]
     motions = ("A_w", "A_r", "A_c")
     rows = {str(s): [] for s in settings}
@@ -368,7 +371,8 @@ def _lag1(gt, truth, imu):
 
 def run_realistic(args) -> str:
     """Issue 10's proof on the realistic twin: labels vs the clean companion, estimates."""
-    root = Path(tempfile.mkdtemp(prefix="bench_gt_real_"))
+    scratch = tempfile.TemporaryDirectory(prefix="bench_gt_real_")  # deleted on return
+    root = Path(scratch.name)
     rows = [
         "| sequence | IMU | acc / floor [m/s^2] | gyro / floor [rad/s] | invalid | "
         "tilt error [deg] | drift true / est. [ppm] | IMU / Vicon jitter removed [ms] |",
@@ -504,7 +508,8 @@ def _injected(vicon, events, rng: np.random.Generator, size_m: float, count: int
 
 def run_screening(args) -> str:
     """Vicon screening on the realistic twin: its own jumps and glitches, injected jumps."""
-    root = Path(tempfile.mkdtemp(prefix="bench_gt_screen_"))
+    scratch = tempfile.TemporaryDirectory(prefix="bench_gt_screen_")  # deleted on return
+    root = Path(scratch.name)
     config, rng = GroundTruthConfig(), np.random.default_rng(42)
     sizes_mm = (3, 4, 5, 6, 8)
     found = dict.fromkeys(sizes_mm, 0)
