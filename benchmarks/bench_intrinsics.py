@@ -33,6 +33,9 @@ Usage:
         [--without vicon_noise]
         # issue 14 item 3: which part of the Vicon-derived truth makes the accel error
     python benchmarks/bench_intrinsics.py --broad --intrinsics-smoothing 8,6  # real BROAD
+    python benchmarks/bench_intrinsics.py --euroc [--block-count-dof]  # real EuRoC V1_02
+    python benchmarks/bench_intrinsics.py --coverage 30 --duration 120 --train \
+        [--block-count-dof]  # the SEs' degrees of freedom per element, or G - 1 (before)
 
 Chain (``--chain N``): N running twin recordings (G_r, H_r, I_r, J_r in turn, seeds
 ``--train-seed`` + 31 k, never the benchmark's), both IMUs; the accelerometer fit repeated
@@ -451,6 +454,30 @@ def broad() -> None:
         print(f"\nRMS z of the trials' E about their mean: {np.sqrt(np.mean(z**2)):.2f}")
 
 
+def euroc() -> None:
+    """Real EuRoC V1_02 (one IMU): the own intrinsics of both sensors, their SEs and holds."""
+    from helmetposer_data.config import GroundTruthConfig
+    from helmetposer_data.groundtruth import compute_ground_truth
+    from tests.conftest import SHARED_DIR
+    from tests.support.gtsam_smoother import load_euroc
+
+    data = load_euroc(SHARED_DIR / "data" / "euroc_v1_02_medium")
+    config = GroundTruthConfig(gravity=9.81, intrinsics="estimate")
+    gt = compute_ground_truth(data.imu, data.vicon, config)
+    assert gt.intrinsics is not None
+    print("# EuRoC V1_02 own intrinsics\n\n| sensor | E diagonal [%] | SE range [%] | held |")
+    print("| --- | --- | --- | --- |")
+    for sensor in ("gyro", "accel"):
+        est = gt.intrinsics.estimate(sensor)  # type: ignore[arg-type]
+        if est is None:
+            print(f"| {sensor} | not estimated | | |")
+            continue
+        se = 100 * est.standard_error[est.excited]
+        span = f"{se.min():.3f}-{se.max():.3f}" if se.size else "-"
+        diag = " / ".join(f"{100 * v:+.3f}" for v in np.diag(est.E))
+        print(f"| {sensor} | {diag} | {span} | {len(est.held)} of 9 |")
+
+
 def _smoothing() -> tuple[float, float]:
     from helmetposer_data.groundtruth import _stages
 
@@ -496,6 +523,7 @@ def main() -> None:
     )
     parser.add_argument("--chain", type=int, default=0, help="chain diagnosis recordings")
     parser.add_argument("--broad", action="store_true", help="real BROAD accel fits")
+    parser.add_argument("--euroc", action="store_true", help="real EuRoC V1_02 own intrinsics")
     parser.add_argument(
         "--train-seed", type=int, default=9000, help="--train: first seed (seeds S + 53 k)"
     )
@@ -504,7 +532,16 @@ def main() -> None:
         default="",
         help="coverage: the intrinsics truth's Vicon cut-offs P,R [Hz] (default: the config's)",
     )
+    parser.add_argument(
+        "--block-count-dof",
+        action="store_true",
+        help="the jackknife's t factor from the block count (G - 1, before pipeline version 6)",
+    )
     args = parser.parse_args()
+    if args.block_count_dof:
+        from helmetposer_data.groundtruth.intrinsics import _solver
+
+        _solver.effective_dof = lambda v: np.full(v.shape[1], v.shape[0] - 1.0)  # type: ignore[assignment]
     if args.intrinsics_smoothing:
         from helmetposer_data.groundtruth import _stages
 
@@ -512,6 +549,8 @@ def main() -> None:
         _stages.INTRINSICS_SMOOTHING_HZ = (pos, rot)  # type: ignore[misc]
     if args.broad:
         broad()
+    elif args.euroc:
+        euroc()
     elif args.chain:
         chain(args)
     elif args.coverage:

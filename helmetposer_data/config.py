@@ -91,8 +91,9 @@ __all__ = [
 ]
 
 #: Version of the ground-truth numerics; part of the fingerprint, so prepared files are
-#: rebuilt when the numerics change.
-PIPELINE_VERSION = 5
+#: rebuilt when the numerics change. 5: the IMU-aided Vicon; 6: the intrinsics' standard
+#: errors with each element's effective degrees of freedom (labels with intrinsics off as 5's).
+PIPELINE_VERSION = 6
 
 Scheme = Literal["midpoint", "euler"]
 #: Pre-integration schemes (``preintegration.preintegrate``).

@@ -2,7 +2,8 @@
 
 The standard errors are a delete-one-block jackknife (blocks of
 ``intrinsics.JACKKNIFE_BLOCK_S`` of consecutive bias segments) scaled by the Student-t
-factor of its block count, so +-2 SE should cover the truth with probability 0.954 when the
+factor of each element's effective degrees of freedom, so +-2 SE should cover the truth
+with probability 0.954 when the
 residuals are correlated within a block and the fit's nuisance (bias segments, shared
 parameters) is solved jointly.
 """
@@ -17,7 +18,11 @@ from scipy.stats import binom
 from scipy.stats import t as student_t
 
 from helmetposer_data.groundtruth import intrinsics as intr
-from helmetposer_data.groundtruth.intrinsics._solver import jackknife_blocks, small_sample_factor
+from helmetposer_data.groundtruth.intrinsics._solver import (
+    effective_dof,
+    jackknife_blocks,
+    small_sample_factor,
+)
 from tests.test_intrinsics import E_ACC, recording
 
 RATE_HZ = 200.0
@@ -31,12 +36,82 @@ def test_blocks_are_runs_of_consecutive_segments_without_a_stub() -> None:
 
 
 def test_small_sample_factor_restores_the_two_se_coverage() -> None:
-    """(t_{G-1}/2)^2: with G blocks, |t| <= 2 sqrt(factor) has probability 0.954."""
-    for blocks in (6, 10, 30):
-        half_width = 2.0 * math.sqrt(small_sample_factor(blocks))
-        coverage = 2.0 * student_t.cdf(half_width, blocks - 1) - 1.0
-        assert coverage == pytest.approx(0.9545, abs=1e-3)
-    assert small_sample_factor(1000) == pytest.approx(1.0, abs=5e-3)
+    """(t_dof/2)^2: |t_dof| <= 2 sqrt(factor) has probability 0.954, whole or fractional dof."""
+    dofs = np.array([1.0, 2.5, 5.0, 9.0, 29.0])
+    half_width = 2.0 * np.sqrt(small_sample_factor(dofs))
+    coverage = 2.0 * student_t.cdf(half_width, dofs) - 1.0
+    assert coverage == pytest.approx(np.full(dofs.size, 0.9545), abs=1e-3)
+    assert small_sample_factor(np.array([999.0]))[0] == pytest.approx(1.0, abs=5e-3)
+
+
+def test_effective_dof_matches_the_spread_of_a_simulated_jackknife_variance() -> None:
+    """Satterthwaite's dof against Monte Carlo: 2 / dof = var(V) / mean(V)^2 of the variance.
+
+    ``V = sum_b (u_b - mean u)^2`` with independent ``u_b ~ N(0, v_b)``: equal blocks give
+    ``G - 1`` exactly (a chi-square), one block carrying everything gives 1, and uneven
+    leverage lies between, where the moment match is checked by simulation.
+    """
+    rng = np.random.default_rng(3)
+    cases = np.array(
+        [
+            [1.0] * 7,
+            [1.0] + [0.0] * 6,
+            [25.0, 16.0, 1.0, 1.0, 0.5, 0.2, 0.1],
+            [4.0, 4.0] + [0.3] * 5,
+        ]
+    ).T  # (G, p): one column per case
+    dof = effective_dof(cases)
+    assert dof[0] == pytest.approx(6.0) and dof[1] == pytest.approx(1.0)
+    assert 1.0 < dof[2] < dof[3] < 6.0
+    u = rng.normal(size=(200_000, *cases.shape)) * np.sqrt(cases)
+    V = ((u - u.mean(axis=1, keepdims=True)) ** 2).sum(axis=1)
+    simulated = 2.0 * V.mean(axis=0) ** 2 / V.var(axis=0)
+    assert dof[[0, 2, 3]] == pytest.approx(simulated[[0, 2, 3]], rel=0.02)
+
+
+def test_block_jackknife_covers_the_truth_where_two_blocks_carry_the_excitation(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Known E, excitation in 2 of 7 blocks, white noise: +-2 SE covers as the t model says.
+
+    60 s gyro recordings (15 segments of 4 s, 7 blocks of 2): the rate is 40x larger in
+    two of the blocks. The block count's G - 1 = 6 degrees of freedom takes the five quiet
+    blocks as information about the variance (their shifts are near 0), so the same fits
+    with that factor cover less, below the 0.90 a user reads into +-2 SE; the effective
+    dof (about 2 here) restores it. Bound: 60 recordings x 9 elements built for 0.954; the
+    elements of one recording share the blocks, so take an effective n of 60 x 3 = 180:
+    below 0.90 with probability binom.cdf(162, 180, 0.954) < 1 %.
+    """
+    from helmetposer_data.groundtruth.intrinsics import _solver
+
+    rng = np.random.default_rng(8)
+    t = np.arange(0.0, 60.0, 1.0 / RATE_HZ)
+    E = np.array([[0.004, 0.012, -0.015], [0.018, -0.005, 0.010], [-0.011, 0.014, 0.003]])
+    burst = ((t > 9.0) & (t < 15.0)) | ((t > 33.0) & (t < 39.0))
+    freq = np.array([0.6, 1.1, 1.7])
+    recordings = []
+    for _ in range(60):
+        phase = rng.uniform(0, 2 * math.pi, size=(3, 3))
+        x = sum(np.sin(2 * math.pi * f * t[:, None] + phase[i]) for i, f in enumerate(freq))
+        rate = np.asarray(x) * np.where(burst, 2.0, 0.05)[:, None]
+        meas = rate @ (np.eye(3) + E).T + 2e-3 * rng.normal(size=rate.shape)
+        recordings.append((meas, rate))
+
+    def share_inside() -> float:
+        inside = total = 0
+        for meas, rate in recordings:
+            est = intr.estimate_intrinsics(t, meas, rate, sensor="gyro", loss="none")
+            assert est.excited.all()
+            z = np.abs(est.E - E) / est.standard_error
+            inside, total = inside + int((z <= 2).sum()), total + z.size
+        return inside / total
+
+    assert binom.cdf(162, 180, 0.954) < 0.01
+    effective = share_inside()
+    assert effective >= 0.90, effective
+    monkeypatch.setattr(_solver, "effective_dof", lambda v: np.full(v.shape[1], v.shape[0] - 1.0))
+    block_count = share_inside()
+    assert block_count < 0.90 < effective, (block_count, effective)
 
 
 def _correlated_noise(rng: np.random.Generator, n: int, tau_s: float, std: float) -> np.ndarray:

@@ -35,11 +35,13 @@ truth (``benchmarks/bench_intrinsics.py --accuracy``):
    jumps, orientation glitches).
 4. Standard errors are the delete-one-block jackknife (blocks of :data:`JACKKNIFE_BLOCK_S`
    of consecutive segments, exact for the linear fit with the final weights, each block with
-   its own leverage) times the Student-t factor of the block count, since integrated and
-   low-passed residuals are correlated over a gait cycle or a head turn and a few segments
-   may carry the excitation; they are marginal over the bias and the shared parameters
-   (solved jointly). On 20 twin recordings of 120 s, 0.88-0.95 of the excited elements lie
-   within 2 SE of the truth (``bench_intrinsics.py --coverage``, docs/GROUNDTRUTH.md).
+   its own leverage), since integrated and low-passed residuals are correlated over a gait
+   cycle or a head turn, times the Student-t factor of each parameter's effective degrees
+   of freedom (``_solver.effective_dof``: fewer than the blocks where a few of them carry
+   the excitation); they are marginal over the bias and the shared parameters (solved
+   jointly). On 20 twin recordings of 120 s, 0.93-1.00 of the excited elements lie within
+   2 SE of the truth per IMU, sensor and element class (``bench_intrinsics.py
+   --coverage``, docs/GROUNDTRUTH.md).
 
 Accuracy on the twin (300 s recordings, walk / run / stairs, 4 seeds each): worst element
 0.04-0.08 % (gyroscope) and 0.07-0.15 % (accelerometer); the standard errors are honest

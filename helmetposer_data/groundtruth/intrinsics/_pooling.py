@@ -152,7 +152,7 @@ def paule_mandel(y: np.ndarray, v: np.ndarray) -> float:
     return float(brentq(excess, 0.0, upper, xtol=1e-12 * upper + 1e-300, rtol=1e-10))
 
 
-def t_factor(dof: int) -> float:
+def t_factor(dof: float) -> float:
     """Variance factor ``(t_dof / 2)^2`` at the +-2 SE level (95.4 %), 1 for ``dof < 1``."""
     if dof < 1:
         return 1.0

@@ -122,15 +122,43 @@ class _Problem:
         return np.asarray(sums.reshape(-1, *values.shape[1:]))
 
 
-def small_sample_factor(n_blocks: int) -> float:
-    """Variance factor ``(t_{G-1} / z)^2`` at the +-2 SE level for ``G`` jackknife blocks.
+def effective_dof(shift_variance: np.ndarray) -> np.ndarray:
+    """(p,) degrees of freedom of the block jackknife's variance of each parameter.
 
-    A jackknife variance over ``G`` blocks has ``G - 1`` degrees of freedom, so
-    ``(estimate - truth) / SE`` is Student-t, not normal: with 7 blocks +-2 SE covers 89 %
-    instead of 95.4 %. Scaling the variance by this factor makes +-2 SE cover 95.4 % again
-    (:func:`~helmetposer_data.groundtruth.intrinsics._pooling.t_factor`; 1 below 3 blocks).
+    The jackknife variance of a parameter is ``c u^T P u``: ``u_b`` the shift when block
+    ``b`` is left out, ``P`` the centring. With the ``u_b`` independent, of variance
+    ``v_b`` (``shift_variance[b]``: a working model of independent residuals of equal
+    variance), Satterthwaite's approximation gives ``(tr PV)^2 / tr (PV)^2`` degrees of
+    freedom (the cluster-robust ones of R. M. Bell, D. F. McCaffrey, Surv. Methodol. 28
+    (2002) 169-181; G. W. Imbens, M. Kolesar, Rev. Econ. Stat. 98 (2016) 701-712):
+    ``G - 1`` for ``G`` blocks of equal leverage, down to 1 where a single block carries
+    the parameter's information (a head turn, the one tilt that excites a gravity column).
+
+    Args:
+        shift_variance: (G, p) variance of each block's deletion shift per parameter.
+
+    Returns:
+        (p,) degrees of freedom in ``[1, G - 1]`` (``G - 1`` where a parameter has no
+        variance at all).
     """
-    return 1.0 if n_blocks < 3 else t_factor(n_blocks - 1)
+    v = np.asarray(shift_variance, dtype=np.float64)
+    G = v.shape[0]
+    total, squares = v.sum(axis=0), (v**2).sum(axis=0)
+    trace = total * (1.0 - 1.0 / G)
+    trace_sq = squares * (1.0 - 1.0 / G) ** 2 + (total**2 - squares) / G**2
+    dof = np.where(trace_sq > 0, trace**2 / np.where(trace_sq > 0, trace_sq, 1.0), G - 1.0)
+    return np.asarray(np.clip(dof, 1.0, max(G - 1.0, 1.0)))
+
+
+def small_sample_factor(dof: np.ndarray) -> np.ndarray:
+    """(p,) variance factors ``(t_dof / z)^2`` at the +-2 SE level, per parameter.
+
+    A jackknife variance with ``dof`` degrees of freedom (:func:`effective_dof`) makes
+    ``(estimate - truth) / SE`` Student-t, not normal: with 6 degrees of freedom +-2 SE
+    covers 89 % instead of 95.4 %. Scaling the variance by this factor makes +-2 SE cover
+    95.4 % again (:func:`~helmetposer_data.groundtruth.intrinsics._pooling.t_factor`).
+    """
+    return np.array([t_factor(float(d)) for d in np.atleast_1d(dof)])
 
 
 def jackknife_blocks(n_segments: int, block_segments: int) -> np.ndarray:
@@ -280,9 +308,13 @@ def _jackknife(
 ) -> np.ndarray:
     """Delete-one-block jackknife covariance of (free D elements, shared parameters).
 
-    Blocks are runs of consecutive segments (``problem.block``); the variance is scaled by
-    :func:`small_sample_factor`. Per-segment deletion (blocks of one segment) took the
-    segments as independent and covered the twin's truth too rarely (module docstring).
+    Blocks are runs of consecutive segments (``problem.block``); each parameter's variance
+    is scaled by :func:`small_sample_factor` of its own :func:`effective_dof`. The block
+    count's ``G - 1`` took every block as equally informative: on 30 training twin
+    recordings of 120 s the VN-100 gyro's z RMS was 1.09, 0.94 with the effective dof
+    (``bench_intrinsics.py --coverage 30 --duration 120 --train [--block-count-dof]``).
+    Per-segment deletion (blocks of one segment) took the segments as independent and
+    covered the twin's truth too rarely (module docstring).
 
     With the robust weights fixed the fit is linear and the nuisance is per segment, so the
     normal matrix is a sum of per-segment parts ``A = sum A_k`` and leaving segment ``k``
@@ -302,16 +334,23 @@ def _jackknife(
     block_scores = np.zeros((n_blocks, scores.shape[1]))
     np.add.at(block_scores, problem.block, scores)
     deltas = np.zeros_like(block_scores)
+    shift_variance = np.zeros_like(block_scores)
     first = np.searchsorted(problem.block, np.arange(n_blocks + 1))
     starts = np.r_[problem.starts, Zp.shape[0]]
     for b in range(n_blocks):
         rows = slice(int(starts[first[b]]), int(starts[first[b + 1]]))
         part = Zp[rows]
         A_b, _, _ = _joint_normal(problem, part.T @ (w[rows, None] * part), xs, free)
-        deltas[b] = -np.linalg.lstsq(A - A_b, block_scores[b], rcond=1e-12)[0]
+        B_b, _, _ = _joint_normal(problem, part.T @ (w[rows, None] ** 2 * part), xs, free)
+        inverse = np.linalg.pinv(A - A_b, rcond=1e-12)
+        deltas[b] = -inverse @ block_scores[b]
+        shift_variance[b] = np.einsum("ij,jk,ik->i", inverse, B_b, inverse)
     centred = deltas - deltas.mean(axis=0)
     cov = centred.T @ centred * ((n_blocks - 1) / max(n_blocks, 1))
-    return np.asarray(cov * small_sample_factor(n_blocks))
+    if n_blocks < 3:
+        return np.asarray(cov)
+    scale = np.sqrt(small_sample_factor(effective_dof(shift_variance)))
+    return np.asarray(cov * np.outer(scale, scale))
 
 
 def _standard_errors(
