@@ -46,6 +46,7 @@ from helmetposer_data.config import GroundTruthConfig
 from helmetposer_data.groundtruth import compute_ground_truth
 from helmetposer_data.groundtruth.calibration import Calibration
 from helmetposer_data.groundtruth.screening import REASONS
+from helmetposer_data.metrics import evaluate_correction, oracle_report
 from helmetposer_data.synthetic.labels import delivered_truth
 
 REPO = Path(__file__).resolve().parents[1]
@@ -109,10 +110,15 @@ def euroc(settings: list[Setting]) -> None:
                 diff = np.median(gt.biases.bias_gyro[v], 0) - np.median(ref[:, :3], 0)
                 diff_acc = np.median(gt.biases.bias_acc[v], 0) - np.median(ref[:, 3:], 0)
                 tilt = gt.report["world_tilt"]
+                reference = evaluate_correction(gt, ref[:, 3:], ref[:, :3])
+                oracle = oracle_report(gt)
                 medians = (
                     f"  median minus reference gyro {np.array2string(diff, precision=6)} rad/s, "
                     f"acc {np.array2string(diff_acc, precision=4)} m/s^2; tilt applied "
                     f"{tilt.get('applied')} (1-sigma {tilt.get('std_deg', float('nan')):.3f} deg)"
+                    f"; Delta-alpha before {oracle.alpha_before:.4f} m, EuRoC's biases "
+                    f"{reference.alpha_after:.4f} m (-{100 * reference.alpha_reduction:.0f} %), "
+                    f"the labels {oracle.alpha_after:.4f} m (-{100 * oracle.alpha_reduction:.0f} %)"
                 )
         print(f"  vicon_aiding={_name(aiding):9} " + " | ".join(cells) + medians)
 

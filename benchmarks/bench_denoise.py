@@ -23,10 +23,13 @@ Issue 10 f. Three measurements, printed as markdown tables (docs/GROUNDTRUTH.md)
 
 4. With ``--sweep``: the causal track's time constant, ``prev_bias`` against the effective
    error and against the denoised target, on the twin (A_w, A_r, both IMUs).
+5. With ``--timescale``: the denoised track's timescale against the delivered truth, on the
+   noise-only twin (A_w, A_r, B_c, both IMUs).
 
 Usage:
     python benchmarks/bench_denoise.py [--realizations 200] [--duration 300] [--seeds 0 1]
     python benchmarks/bench_denoise.py --skip-twin --sweep
+    python benchmarks/bench_denoise.py --skip-twin --timescale  # the denoised track's timescale
 """
 
 from __future__ import annotations
@@ -394,6 +397,67 @@ def sweep_table(duration: float, seed: int) -> list[str]:
     ]
 
 
+def _rms_cell(err: np.ndarray) -> str:
+    """``acc / gyro``: RMS over windows, mean over axes, of (n, 6) errors."""
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    return f"{rms[:3].mean():.2e} / {rms[3:].mean():.2e}"
+
+
+def timescale_table(duration: float, seed: int) -> list[str]:
+    """The denoised track's timescale on the noise-only twin against the delivered truth.
+
+    The noise-only twin (``RealismConfig.basic()``: no intrinsics, so the truth is the slowly
+    walking bias alone) asks what the track is for: how fast a bias it can follow through
+    the label noise. On the realistic twin the truth also holds the motion-dependent
+    intrinsic error, which a smoother of labels cannot follow at any timescale.
+    """
+    from helmetposer_data.synthetic.labels import delivered_truth
+
+    timescales = (2.5, 5.0, 10.0, 20.0, 30.0, 60.0)
+    scratch = tempfile.TemporaryDirectory(prefix="bench_denoise_timescale_")  # deleted on return
+    root = Path(scratch.name)
+    rows = [
+        "| sequence | IMU | label | " + " | ".join(f"{c:g} s" for c in timescales) + " |",
+        "| --- | --- | --- |" + " ---: |" * len(timescales),
+    ]
+    for sequence_id in ("A_w", "A_r", "B_c"):
+        paths = synthetic.generate_sequence(
+            root,
+            sequence_id,
+            duration_s=duration,
+            seed=seed,
+            realism=synthetic.RealismConfig.basic(),
+        )
+        truth = synthetic.load_truth(paths.truth)
+        rec = read_sequence(paths.bag, IMUS, "/vicon/helmet", acc_units=ACC_UNITS)
+        config = GroundTruthConfig(gravity=truth.gravity)
+        for imu in IMUS:
+            gt = compute_ground_truth(rec.imus[imu], rec.vicon, config)
+            tr = delivered_truth(truth, imu, gt.calibration, gt.windows, t=gt.t)
+            reference = np.hstack([tr.bias_acc, tr.bias_gyro])
+            label = np.hstack([gt.biases.bias_acc, gt.biases.bias_gyro])
+            v = gt.valid
+            cells = []
+            for timescale in timescales:
+                track = np.hstack(
+                    [
+                        denoise_biases(gt.windows.t_mid, label[:, :3], v, timescale_s=timescale),
+                        denoise_biases(gt.windows.t_mid, label[:, 3:], v, timescale_s=timescale),
+                    ]
+                )
+                cells.append(_rms_cell(track[v] - reference[v]))
+            first = _rms_cell(label[v] - reference[v])
+            rows.append(f"| {sequence_id} | {imu} | {first} | " + " | ".join(cells) + " |")
+    return [
+        f"The noise-only twin, {duration:g} s, seed {seed}: RMS acc [m/s^2] / gyro [rad/s] (mean "
+        "over axes, valid windows) against the delivered truth (the label Eq. 10 finds from the "
+        "noise-free measurement in the delivered frame); `label`: the per-window labels, then "
+        f"the denoised track at each timescale (default {DEFAULT_DENOISE_TIMESCALE_S:g} s).",
+        "",
+        *rows,
+    ]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--realizations", type=int, default=200, help="noise draws")
@@ -401,6 +465,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="twin seeds")
     parser.add_argument("--skip-twin", action="store_true", help="constructed series only")
     parser.add_argument("--sweep", action="store_true", help="also sweep the causal T")
+    parser.add_argument(
+        "--timescale", action="store_true", help="also sweep the denoised track's timescale"
+    )
     parser.add_argument("--md", type=Path, help="also write the tables to this file")
     args = parser.parse_args()
     lines = [
@@ -421,6 +488,9 @@ def main() -> None:
         ]
     if args.sweep:
         lines += ["", "## 4. The causal time constant", "", *sweep_table(args.duration, 0)]
+    if args.timescale:
+        lines += ["", "## 5. The denoised track's timescale", ""]
+        lines += timescale_table(args.duration, 0)
     text = "\n".join(lines)
     print(text)
     if args.md:
