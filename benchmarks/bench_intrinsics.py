@@ -37,7 +37,7 @@ Usage:
     python benchmarks/bench_intrinsics.py --coverage 30 --duration 120 --train \
         [--block-count-dof]  # the SEs' degrees of freedom per element, or G - 1 (before)
 
-Chain (``--chain N``): N running twin recordings (G_r, H_r, I_r, J_r in turn, seeds
+Chain (``--chain N``): N running (``--chain-motion``) twin recordings (G_r, H_r, I_r, J_r, seeds
 ``--train-seed`` + 31 k, never the benchmark's), both IMUs; the accelerometer fit repeated
 with parts of its truth replaced by the twin's exact values (true gravity direction, true
 motion acceleration, the noise-free Vicon poses through the pipeline's spline at the true
@@ -388,13 +388,15 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
                 out[f"exact specific force, {loss}"] = (est.E - ref, est.standard_error)
     assert idx_all is not None
     column = int(np.argmax(np.abs(np.asarray(truth[f"{imu}/f_I"])[idx_all].mean(axis=0))))
+    if args.chain_column >= 0:
+        column = args.chain_column
     return {k: (100 * e[:, column], 100 * se[:, column]) for k, (e, se) in out.items()}, column
 
 
 def chain(args: argparse.Namespace) -> None:
     import tempfile
 
-    sequences = ("G_r", "H_r", "I_r", "J_r")
+    sequences = tuple(f"{subject}_{args.chain_motion}" for subject in "GHIJ")
     rows: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray]]] = {}
     columns: dict[str, set[int]] = {}
     with tempfile.TemporaryDirectory() as folder:
@@ -406,9 +408,11 @@ def chain(args: argparse.Namespace) -> None:
                 for name, value in result.items():
                     rows.setdefault((imu, name), []).append(value)
     print(
-        f"# Chain: {args.chain} running twin recordings of {args.duration:.0f} s (seeds "
+        f"# Chain: {args.chain} twin recordings ({args.chain_motion}) of {args.duration:.0f} s "
+        "(seeds "
         f"{args.train_seed} + 31 k; off: {args.without or 'nothing'}); accelerometer, the "
-        "column that sees gravity (x / y / z rows), estimate minus truth [%]\n"
+        f"column {args.chain_column if args.chain_column >= 0 else 'that sees gravity'} "
+        "(x / y / z rows), estimate minus truth [%]\n"
     )
     print("| IMU | truth of the fit | mean over recordings | RMS over recordings | RMS z |")
     print("| --- | --- | --- | --- | ---: |")
@@ -522,6 +526,10 @@ def main() -> None:
         "--train", action="store_true", help="coverage on G_*, H_*, seeds 9000 + 53 k"
     )
     parser.add_argument("--chain", type=int, default=0, help="chain diagnosis recordings")
+    parser.add_argument("--chain-motion", default="r", choices=("w", "r", "c"))
+    parser.add_argument(
+        "--chain-column", type=int, default=-1, help="chain: column 0-2 (default: gravity's)"
+    )
     parser.add_argument("--broad", action="store_true", help="real BROAD accel fits")
     parser.add_argument("--euroc", action="store_true", help="real EuRoC V1_02 own intrinsics")
     parser.add_argument(
