@@ -7,8 +7,12 @@ pooled RMS of the labels against the delivered truth over the noise-only floor (
 0.3x / 0.6x bound), and the labels against the clean companion over the noise-only variant's
 (issue 10's bound). These are the numbers in the test's comments and in docs/TESTING.md.
 
+With ``--basic``: the figures of ``tests/test_independent_labels.py`` instead (noise-only
+twins, ours and gtsam's batch smoother against the truth and the raw-edge floor).
+
 Usage:
     python benchmarks/bench_realistic_floor.py [--duration 120] [--seed 0]
+    python benchmarks/bench_realistic_floor.py --basic
 """
 
 from __future__ import annotations
@@ -55,11 +59,88 @@ def _versus_truth(run: dict[str, dict[str, object]], variant: str, imu: str, kin
     return getattr(gt.biases, f"bias_{kind}") - getattr(truth, f"bias_{kind}")
 
 
+def basic_rows() -> None:
+    """``tests/test_independent_labels.py``'s twin figures: ours and gtsam's vs the truth.
+
+    The noise-only twins A_w, A_r, A_c of 60 s (the test's fixture), known calibration; per
+    IMU and sensor the range over axes and motions of our labels' RMS against the delivered
+    truth, the analytic raw-edge floor and the ratio, and gtsam's batch smoother's ratio.
+    """
+    from helmetposer_data.groundtruth.calibration import Calibration
+    from tests.support.gtsam_smoother import (
+        rms_per_axis,
+        shared_windows,
+        smooth_biases,
+        twin_settings,
+    )
+    from tests.test_independent_labels import DURATION_S, _labels
+
+    cells: dict[tuple[str, str], list[np.ndarray]] = {}
+    floors: dict[tuple[str, str], float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for sequence_id in ("A_w", "A_r", "A_c"):
+            paths = synthetic.generate_sequence(
+                Path(tmp),
+                sequence_id,
+                duration_s=DURATION_S,
+                realism=synthetic.RealismConfig.basic(),
+            )
+            recording = read_sequence(paths.bag, IMUS, "/vicon/helmet", acc_units=ACC_UNITS)
+            truth = synthetic.load_truth(paths.truth)
+            for imu in IMUS:
+                calibration = Calibration.from_known(
+                    truth[f"{imu}/R_HI"],
+                    truth[f"{imu}/p_HI"],
+                    float(truth[f"{imu}/clock_offset_s"]),
+                )
+                config = GroundTruthConfig(gravity=truth.gravity)
+                ours = compute_ground_truth(
+                    recording.imus[imu], recording.vicon, config, calibration
+                )
+                theirs = smooth_biases(
+                    recording.imus[imu],
+                    recording.vicon,
+                    calibration.R_HI,
+                    calibration.p_HI,
+                    calibration.time_offset_s,
+                    twin_settings(truth, imu),
+                    first_window_at=float(ours.windows.t0[0]),
+                )
+                n = shared_windows(ours.windows.t0, ours.windows.t1, theirs)
+                valid = ours.valid[:n] & theirs.valid[:n]
+                true = delivered_truth(truth, imu, calibration, ours.windows, t=ours.t)
+                floor = edge_floor(truth, imu)
+                for kind in ("acc", "gyro"):
+                    truth_k = getattr(true, f"bias_{kind}")[:n]
+                    mine = rms_per_axis(_labels(ours, kind, n) - truth_k, valid)
+                    smoother = rms_per_axis(_labels(theirs, kind, n) - truth_k, valid)
+                    cells.setdefault((imu, kind), []).append(np.stack([mine, smoother]))
+                    floors[(imu, kind)] = float(floor[kind])
+    print(f"\nNoise-only twins A_w, A_r, A_c, {DURATION_S:.0f} s, known calibration\n")
+    print("| IMU | sensor | ours vs truth | raw-edge floor | ours / floor | gtsam / floor |")
+    print("| --- | --- | --- | ---: | --- | --- |")
+    for (imu, kind), values in cells.items():
+        v = np.stack(values)  # (motions, 2, 3)
+        floor = floors[(imu, kind)]
+        ours, smoother = v[:, 0], v[:, 1]
+        print(
+            f"| {imu} | {kind} | {ours.min():.4g}-{ours.max():.4g} | {floor:.4g} | "
+            f"{ours.min() / floor:.3f}-{ours.max() / floor:.3f} | "
+            f"{smoother.min() / floor:.3f}-{smoother.max() / floor:.3f} |"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--basic", action="store_true", help="test_independent_labels.py's noise-only twins"
+    )
     args = parser.parse_args(argv)
+    if args.basic:
+        basic_rows()
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         run = _run(Path(tmp), args.duration, args.seed)
     print(f"Realistic twin A_r, {args.duration:.0f} s, seed {args.seed}\n")

@@ -148,17 +148,21 @@ def test_twin_labels_and_gtsam_match_the_truth_within_the_noise_floor(
     floor = edge_floor(truth, imu)
     for kind in ("acc", "gyro"):
         truth_k = getattr(true, f"bias_{kind}")[:n]
-        # Ours: per-window noise below the raw-edge floor (measured, 60 s twins: 0.020-0.024
-        # m/s^2 against 0.051, 1.2-1.5e-3 rad/s against 2.85e-3; 0.41-0.53x), and no
-        # mean offset beyond what that noise explains.
+        # Ours: per-window noise well below the raw-edge floor, and no mean offset beyond
+        # what that noise explains. Measured (python benchmarks/bench_realistic_floor.py
+        # --basic, pipeline version 6): 0.0071-0.0099 m/s^2 against 0.051 (0.14-0.19x),
+        # 0.91-1.23e-3 rad/s against 2.85e-3 (0.32-0.43x); version 4, before the IMU-aided
+        # Vicon, 0.41-0.53x. The caps are test_realistic_twin.py's (0.3x / 0.6x), so a
+        # pipeline that lost the aiding fails here.
         ours_error = _labels(ours, kind, n) - truth_k
         ours_rms = rms_per_axis(ours_error, valid)
-        assert (ours_rms < floor[kind]).all(), (kind, ours_rms, floor[kind])
+        share = 0.3 if kind == "acc" else 0.6
+        assert (ours_rms < share * floor[kind]).all(), (kind, ours_rms, floor[kind])
         offset = np.abs(mean_offset(ours_error, valid))
         bound = mean_offset_bound(np.full(3, floor[kind]), int(valid.sum()))
         assert (offset < bound).all(), (kind, offset, bound)
         # gtsam pools ~10 s of windows through the random walk: within a quarter of the
-        # single-window floor (measured 0.011-0.074x it).
+        # single-window floor (measured 0.007-0.074x it).
         smoother_error = rms_per_axis(_labels(theirs, kind, n) - truth_k, valid)
         assert (smoother_error < 0.25 * floor[kind]).all(), (kind, smoother_error, floor[kind])
 
