@@ -22,6 +22,7 @@ __all__ = [
     "PAPER",
     "QUICK",
     "TwinSpec",
+    "demo_base",
     "demo_run",
     "is_paper_setup",
     "learning_run",
@@ -83,13 +84,12 @@ def learning_run(config: RunConfig, feed: Feed) -> RunConfig:
     return run.with_optim(weight_decay=IMU_ONLY_WEIGHT_DECAY, lr=config.optim.lr / 2)
 
 
-def demo_run(kind: ModelKind, feed: Feed = "teacher-forced") -> RunConfig:
-    """The demo's run of one model kind and feed, derived from :data:`PAPER`.
+def demo_base(kind: ModelKind) -> RunConfig:
+    """The demo's sizes for one model kind, before :func:`learning_run`'s inputs.
 
     Small networks (LSTM 2x64; Transformer d_model 64, 4 heads, FF 128), 30 epochs of
     batch 16 at lr 2e-3 on one thread; the Transformer trains on histories of 50 windows
-    with stride 25 (more samples from the 90 s twin sequences). The inputs are
-    :func:`learning_run`'s.
+    with stride 25 (more samples from the 90 s twin sequences).
     """
     base = replace(
         PAPER,
@@ -97,10 +97,13 @@ def demo_run(kind: ModelKind, feed: Feed = "teacher-forced") -> RunConfig:
         optim=replace(PAPER.optim, epochs=30, batch_size=16, lr=2e-3, threads=1),
     )
     if kind == "transformer":
-        base = base.with_kind("transformer", history=50, stride=25)
-    else:
-        base = base.with_kind(kind)
-    return learning_run(base, feed)
+        return base.with_kind("transformer", history=50, stride=25)
+    return base.with_kind(kind)
+
+
+def demo_run(kind: ModelKind, feed: Feed = "teacher-forced") -> RunConfig:
+    """The demo's run of one model kind and feed: :func:`demo_base` with :func:`learning_run`."""
+    return learning_run(demo_base(kind), feed)
 
 
 def paper_setup(config: RunConfig) -> RunConfig:

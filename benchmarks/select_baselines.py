@@ -16,6 +16,8 @@ Delta-alpha reduction against the true motion, means over the three sequences.
 Usage::
 
     python -m benchmarks.select_baselines [--root DIR] [--seeds N] [--epochs N]
+    python -m benchmarks.select_baselines --size demo --kind lstm|transformer --seeds 3 \
+        --variants "TF current,TF last"   # one choice at the demo's size
 """
 
 from __future__ import annotations
@@ -33,23 +35,34 @@ from baselines.checkpoints import load_pair
 from baselines.config import RunConfig
 from baselines.data import available_sequences
 from baselines.evaluate import evaluate_pairs
-from baselines.presets import IMU_ONLY_WEIGHT_DECAY, QUICK, learning_run
+from baselines.presets import IMU_ONLY_WEIGHT_DECAY, QUICK, demo_base, learning_run
 from baselines.train import train
 
 SUBJECTS = "A,B,C,E"
+#: ``--size demo``: every subject but D, as the demo's ``paper`` protocol trains on.
+DEMO_SUBJECTS = "A,B,C,E,F,G,H,I,J"
 MOTIONS = ("w", "r", "c")
-TRAIN = ",".join(f"{s}_{m}" for s in "ABE" for m in MOTIONS)
 VALIDATION = ",".join(f"C_{m}" for m in MOTIONS)
-#: Train on A, B, E; stop early on C; evaluate on C. No D anywhere.
-PROTOCOL = f"name=select;train={TRAIN};val={VALIDATION};test={VALIDATION}"
+
+
+def protocol(subjects: str) -> str:
+    """Train on ``subjects`` but C; stop early on C; evaluate on C. No D anywhere."""
+    train = ",".join(f"{s}_{m}" for s in subjects.split(",") if s != "C" for m in MOTIONS)
+    return f"name=select;train={train};val={VALIDATION};test={VALIDATION}"
+
+
+PROTOCOL = protocol(SUBJECTS)
 
 Variant = tuple[str, str, Callable[[RunConfig], RunConfig]]
 
 
-def _base(epochs: int) -> RunConfig:
+def _base(epochs: int, size: str = "quick", kind: str = "lstm") -> RunConfig:
+    """QUICK-sized (``epochs``, at most 40 batches each) or the demo's sizes and epochs."""
+    if size == "demo":
+        return demo_base(kind)  # type: ignore[arg-type]
     return replace(
         QUICK, optim=replace(QUICK.optim, epochs=epochs, max_steps_per_epoch=40, threads=1)
-    )
+    ).with_kind(kind)  # type: ignore[arg-type]
 
 
 def variants() -> list[Variant]:
@@ -85,24 +98,32 @@ def variants() -> list[Variant]:
     ]
 
 
-def ensure_twin(root: Path, duration_s: float) -> None:
-    """Simulate and prepare the tiny twin (subjects A, B, C, E) once."""
+def ensure_twin(root: Path, duration_s: float, subjects: str = SUBJECTS) -> None:
+    """Simulate and prepare the twin of ``subjects`` (never D) once."""
     from helmetposer_data import synthetic
     from helmetposer_data.prepare import ensure_prepared
 
     if not available_sequences(root):
-        synthetic.generate_dataset(root / "raw", subjects=SUBJECTS, duration_s=duration_s, seed=0)
+        synthetic.generate_dataset(root / "raw", subjects=subjects, duration_s=duration_s, seed=0)
     present = available_sequences(root)
     assert not any(s.startswith("D_") for s in present), "the selection never reads D"
     ensure_prepared(root, present, QUICK.data.groundtruth, workers=2)
 
 
-def score(root: Path, out: Path, name: str, feed: str, config: RunConfig, seed: int) -> dict:
-    """Train one variant on A, B, E (early stopping on C) and score its network on C."""
+def score(
+    root: Path,
+    out: Path,
+    name: str,
+    feed: str,
+    config: RunConfig,
+    seed: int,
+    spec: str = PROTOCOL,
+) -> dict:
+    """Train one variant (early stopping on C) and score its network on C."""
     slug = "".join(c if c.isalnum() else "_" for c in name.lower())[:40]
-    run_dir = out / f"{slug}_s{seed}"
+    run_dir = out / f"{config.model.kind}_{slug}_s{seed}"
     run = replace(
-        config.with_data(root=str(root), protocol=PROTOCOL, feed=feed).with_optim(
+        config.with_data(root=str(root), protocol=spec, feed=feed).with_optim(
             seed=config.optim.seed + seed
         ),
         out=str(run_dir),
@@ -137,23 +158,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--root", default="/tmp/helmetposer_select", help="tiny twin root")
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--epochs", type=int, default=4)
-    p.add_argument("--duration", type=float, default=60.0)
+    p.add_argument("--duration", type=float, default=None, help="60 s (quick), 90 s (demo)")
+    p.add_argument(
+        "--size",
+        choices=("quick", "demo"),
+        default="quick",
+        help="quick: QUICK-sized networks on subjects A, B, C, E; demo: the demo's sizes and "
+        "epochs (--epochs ignored) on every subject but D",
+    )
+    p.add_argument("--kind", choices=("lstm", "transformer"), default="lstm")
+    p.add_argument(
+        "--variants", default="", help="only variants whose name contains one of these (a,b)"
+    )
     args = p.parse_args(argv)
     root = Path(args.root)
     started = time.perf_counter()
-    ensure_twin(root, args.duration)
-    base = _base(args.epochs)
+    subjects = DEMO_SUBJECTS if args.size == "demo" else SUBJECTS
+    duration = args.duration or (90.0 if args.size == "demo" else 60.0)
+    spec = protocol(subjects)
+    ensure_twin(root, duration, subjects)
+    base = _base(args.epochs, args.size, args.kind)
+    wanted = [w for w in args.variants.split(",") if w]
+    chosen = [v for v in variants() if not wanted or any(w in v[0] for w in wanted)]
+    size = base.model.hidden_size if args.kind == "lstm" else base.model.d_model
     lines = [
-        f"Selection on validation subject C (protocol {PROTOCOL}); LSTM "
-        f"{base.model.hidden_size} hidden, {args.epochs} epochs, {args.seeds} seed(s).",
+        f"Selection on validation subject C (protocol {spec}); {args.kind} {size} hidden, "
+        f"{base.optim.epochs} epochs, {args.seeds} seed(s); twin {subjects}, {duration:g} s.",
         "",
         "| variant | RMS true acc [m/s^2] | RMS true gyro [mrad/s] | Δα_true 0.5 s | "
         "reference acc / gyro |",
         "|---|---|---|---|---|",
     ]
-    for name, feed, make in variants():
+    for name, feed, make in chosen:
         scores = [
-            score(root, root / "select", name, feed, make(base), s) for s in range(args.seeds)
+            score(root, root / "select", name, feed, make(base), s, spec) for s in range(args.seeds)
         ]
 
         def cell(key: str, scale: float = 1.0, scores: list = scores) -> str:

@@ -318,3 +318,19 @@ def test_plot_legends_cover_no_panel(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert all(any(line.get_linestyle() == "--" for line in lines) for lines in figures[0][2])
     last = {line.get_label(): line.get_ydata()[-1] for line in figures[1][2][0]}
     assert np.isclose(last["row 0"], 0.01 * k) and np.isclose(last["row 5"], 0.06 * k)
+
+
+def test_selection_protocols_validate_on_c_and_never_name_d() -> None:
+    """benchmarks/select_baselines.py: both sizes train without C and D, validate on C."""
+    from baselines.presets import demo_base
+    from benchmarks.select_baselines import DEMO_SUBJECTS, SUBJECTS, _base, protocol
+
+    for subjects in (SUBJECTS, DEMO_SUBJECTS):
+        fields = dict(part.split("=", 1) for part in protocol(subjects).split(";"))
+        train = fields["train"].split(",")
+        assert "D_" not in protocol(subjects)
+        assert not any(s.startswith("C_") for s in train)
+        assert {s[0] for s in train} == set(subjects.replace(",", "")) - {"C"}
+        assert fields["val"] == fields["test"] == "C_w,C_r,C_c"
+    assert _base(6, "demo", "transformer") == demo_base("transformer")
+    assert _base(6).optim.epochs == 6 and _base(6).model.hidden_size == QUICK.model.hidden_size
