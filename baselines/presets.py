@@ -20,12 +20,14 @@ from baselines.config import Feed, ModelKind, RunConfig
 __all__ = [
     "IMU_ONLY_WEIGHT_DECAY",
     "PAPER",
+    "POOLED_KINDS",
     "QUICK",
     "TwinSpec",
     "demo_base",
     "demo_run",
     "is_paper_setup",
     "learning_run",
+    "learning_window",
     "paper_setup",
 ]
 
@@ -60,24 +62,48 @@ QUICK = replace(
 IMU_ONLY_WEIGHT_DECAY = 1e-2
 
 
+#: Model kinds whose runs with a bias input read the whole window pooled (``learning_run``);
+#: the others keep the paper's last ``w = 10`` samples. Chosen on validation subject C at the
+#: demo's sizes (``python -m benchmarks.select_baselines --size demo --kind K --seeds 3
+#: --variants "TF current,TF last"``, docs/BASELINES.md): the LSTM's truth RMS 0.0139 vs
+#: 0.0175 m/s^2 and 0.89 vs 1.40 mrad/s, beyond the seed spread; the Transformer's a tie
+#: (0.0201 vs 0.0202, 1.785 vs 1.785), so it keeps the paper's setting.
+POOLED_KINDS: tuple[ModelKind, ...] = ("lstm",)
+
+
+def learning_window(config: RunConfig, feed: Feed) -> RunConfig:
+    """``config`` with the input window :func:`learning_run` gives its model kind and feed.
+
+    ``pooled`` for ``imu-only`` and for the kinds in :data:`POOLED_KINDS`, else the paper's
+    (:data:`PAPER`'s ``input_window``).
+    """
+    pooled = feed == "imu-only" or config.model.kind in POOLED_KINDS
+    window = "pooled" if pooled else PAPER.data.sample.input_window
+    return config.with_data(sample=replace(config.data.sample, input_window=window))
+
+
 def learning_run(config: RunConfig, feed: Feed) -> RunConfig:
     """``config`` for ``feed`` with the inputs that let the networks learn (demo, tables).
 
     Not in the paper. First chosen by comparing the test subject D (issue 15: not a
     selection); re-checked on validation subject C by ``benchmarks/select_baselines.py``
     (docs/BASELINES.md, "Selection on validation only"): the Kalman anchor is confirmed, the
-    pooled window ties the paper's last ``w = 10``, the imu-only choices are not confirmed
-    (every imu-only variant is below the static start at the sweep's size):
+    pooled window for the LSTM at the demo's sizes (:data:`POOLED_KINDS`), the imu-only
+    choices are not confirmed (every imu-only variant is below the static start at the
+    sweep's size):
 
     - with a bias input: the ``kalman`` anchor (the residual head starts from the causal
-      Kalman prediction) and the whole window pooled into ``w`` chunks
-      (``input_window="pooled"``), so the head sees the window's mean motion;
+      Kalman prediction) and, for the LSTM, the whole window pooled into ``w`` chunks
+      (``input_window="pooled"``), so the head sees the window's mean motion
+      (:func:`learning_window`);
     - ``imu-only``: the pooled window, the running-mean ``context`` row, the
       ``linear_skip`` and weight decay :data:`IMU_ONLY_WEIGHT_DECAY` at half the learning
       rate (24 training recordings: the network must not memorize them).
+
+    The window depends on the model kind: set the kind first (``with_kind``), or apply
+    :func:`learning_window` after changing it.
     """
-    sample = replace(config.data.sample, input_window="pooled")
-    run = config.with_data(feed=feed, sample=sample)
+    run = learning_window(config.with_data(feed=feed), feed)
     if feed != "imu-only":
         return run.with_data(anchor="kalman")
     run = run.with_data(context=True).with_model(linear_skip=True)

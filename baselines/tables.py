@@ -51,7 +51,7 @@ from baselines.options import (
     overrides,
     parse_feeds,
 )
-from baselines.presets import PAPER, QUICK, TwinSpec, learning_run, paper_setup
+from baselines.presets import PAPER, QUICK, TwinSpec, learning_run, learning_window, paper_setup
 from baselines.train import LOSS_UNIT, train
 
 __all__ = [
@@ -148,6 +148,10 @@ class TablePlan:
         paper_rows: Also train Tables 3-4's models as in the paper
             (:func:`baselines.presets.paper_setup`: plain head, previous label, last
             ``w = 10`` samples), reported beside the improved variants.
+        window_by_kind: Give each experiment's model kind its own input window
+            (:func:`baselines.presets.learning_window`: pooled for the LSTM, the paper's
+            last ``w`` for the Transformer); False keeps ``base``'s for every kind (an
+            explicit ``--input-window``).
     """
 
     base: RunConfig = field(default_factory=lambda: _learning(PAPER, "teacher-forced"))
@@ -159,6 +163,7 @@ class TablePlan:
     as_published: bool = False
     imu_only: RunConfig | None = field(default_factory=lambda: _learning(PAPER, "imu-only"))
     paper_rows: bool = True
+    window_by_kind: bool = True
 
     def run_base(self, feed: Feed) -> RunConfig:
         """The configuration the runs of ``feed`` derive from."""
@@ -166,11 +171,23 @@ class TablePlan:
             return self.imu_only
         return self.base
 
+    def kind_run(
+        self, config: RunConfig, kind: ModelKind, feed: Feed, history: int | None = None
+    ) -> RunConfig:
+        """``config`` for one model kind: ``with_kind``, then the kind's window if by kind."""
+        run = config.with_kind(kind, history=history)
+        return learning_window(run, feed) if self.window_by_kind else run
+
     def describe(self) -> str:
         """One line for the table captions."""
         cap = f", history capped at {self.max_history}" if self.max_history else ""
         data = self.base.data
         inputs = f"{data.sample.input_window} window (w={data.sample.input_samples})"
+        if self.window_by_kind and "teacher-forced" in training_feeds(self.feeds):
+            kinds: tuple[ModelKind, ...] = ("lstm", "transformer")
+            runs = {kind: self.kind_run(self.base, kind, "teacher-forced") for kind in kinds}
+            windows = [f"{kind} {run.data.sample.input_window}" for kind, run in runs.items()]
+            inputs = f"{' / '.join(windows)} window (w={data.sample.input_samples})"
         if self.imu_only is not None and "imu-only" in self.feeds:
             only = self.imu_only
             extra = " + running-mean context" if only.data.context else ""
@@ -260,7 +277,7 @@ def run_experiment(exp: Experiment, root: Path, out: Path, settings: TablePlan) 
         protocol = restrict_protocol(protocol, present)
     pairs: list[BaselinePair] = []
     groups: list[tuple[str, Feed, RunConfig]] = [
-        (feed, feed, settings.run_base(feed).with_kind(exp.model, history=exp.history))
+        (feed, feed, settings.kind_run(settings.run_base(feed), exp.model, feed, exp.history))
         for feed in training_feeds(settings.feeds)
     ]
     with_bias = "teacher-forced" in training_feeds(settings.feeds)
@@ -619,6 +636,8 @@ def tables_main(argv: Sequence[str] | None = None) -> int:
             changes["as_published"] = True
         if args.restrict_to_available:
             changes["restrict"] = True
+        if args.input_window is not None:
+            changes["window_by_kind"] = False
         plan = replace(plan, **changes)  # type: ignore[arg-type]
         built, md = run_tables(Path(args.root), Path(args.out), plan, wanted)
     except USER_ERRORS as exc:

@@ -17,7 +17,7 @@ Usage::
 
     python -m benchmarks.select_baselines [--root DIR] [--seeds N] [--epochs N]
     python -m benchmarks.select_baselines --size demo --kind lstm|transformer --seeds 3 \
-        --variants "TF current,TF last"   # one choice at the demo's size
+        --variants "TF last,TF pooled"   # one choice at the demo's size
 """
 
 from __future__ import annotations
@@ -75,16 +75,15 @@ def variants() -> list[Variant]:
     def io_run(c: RunConfig) -> RunConfig:
         return learning_run(c, io)
 
+    def window(c: RunConfig, name: str) -> RunConfig:
+        run = tf_run(c)
+        return run.with_data(sample=replace(run.data.sample, input_window=name, input_samples=10))
+
     return [
-        ("TF current: kalman anchor, pooled window", tf, tf_run),
+        ("TF current: kalman anchor, learning_run's window", tf, tf_run),
         ("TF anchor previous (paper)", tf, lambda c: tf_run(c).with_data(anchor="previous")),
-        (
-            "TF last w=10 samples (paper)",
-            tf,
-            lambda c: tf_run(c).with_data(
-                sample=replace(c.data.sample, input_window="last", input_samples=10)
-            ),
-        ),
+        ("TF last w=10 samples (paper)", tf, lambda c: window(c, "last")),
+        ("TF pooled window", tf, lambda c: window(c, "pooled")),
         ("IO current: pooled, context, skip, wd, lr/2", io, io_run),
         ("IO no context row", io, lambda c: io_run(c).with_data(context=False)),
         ("IO no linear skip", io, lambda c: io_run(c).with_model(linear_skip=False)),

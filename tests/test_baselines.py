@@ -639,6 +639,13 @@ def test_tables_quick_layout(twin_root: Path, tmp_path: Path) -> None:
     seeds = {r["seed"] for r in tb4.records if r["kind"] == "network"}
     assert seeds == {0, 1}
     assert (tmp_path / "tables.csv").read_text().count("\n") > 20
+    # each kind trained with its own window (presets.POOLED_KINDS), as the caption says
+    windows = {}
+    for best in (tmp_path / "runs").glob("*_paper/teacher-forced_s0/best.pt"):
+        run = RunConfig.from_dict(load_checkpoint(best)["run_config"])  # type: ignore[arg-type]
+        windows[run.model.kind] = run.data.sample.input_window
+    assert windows == {"lstm": "pooled", "transformer": "last"}
+    assert "lstm pooled / transformer last window" in text
 
 
 def test_tables_say_selected_on_test_for_the_published_protocol(

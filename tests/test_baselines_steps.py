@@ -80,6 +80,11 @@ def test_learning_run_changes_only_the_inputs_it_names() -> None:
         "pooled",
     )
     assert tf.model == PAPER.model and tf.optim == PAPER.optim
+    # the window by kind (presets.POOLED_KINDS): the Transformer keeps the paper's
+    transformer = learning_run(PAPER.with_kind("transformer"), "teacher-forced")
+    assert transformer.data.sample.input_window == PAPER.data.sample.input_window == "last"
+    assert demo_run("transformer").data.sample.input_window == "last"
+    assert demo_run("transformer", "imu-only").data.sample.input_window == "pooled"
     only = learning_run(PAPER, "imu-only")
     assert only.data.context and only.model.linear_skip and only.data.anchor == "previous"
     assert only.optim.weight_decay == IMU_ONLY_WEIGHT_DECAY
