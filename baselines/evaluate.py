@@ -47,7 +47,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
@@ -58,12 +58,20 @@ import torch
 from baselines import references as refs
 from baselines.checkpoints import BaselinePair, load_pair
 from baselines.config import FEEDS, DataConfig, Feed
-from baselines.data import SENSOR_SLICES, SENSORS, data_source, open_split, window_mean_imu
+from baselines.data import (
+    SENSOR_SLICES,
+    SENSORS,
+    Split,
+    data_source,
+    open_split,
+    window_mean_imu,
+)
 from baselines.files import write_csv, write_text
 from baselines.horizons import horizon_columns, horizon_figures
-from baselines.inference import load_sequence_inputs, predict_sequence
+from baselines.inference import SequenceInputs, load_sequence_inputs, predict_sequence
 from baselines.options import USER_ERRORS, parse_feeds
 from helmetposer_data import registry
+from helmetposer_data.config import SampleSettings
 from helmetposer_data.errors import HelmetPoserError
 from helmetposer_data.groundtruth.preintegration import Windows
 from helmetposer_data.layout import DatasetRoot
@@ -470,6 +478,38 @@ class ReferenceFit(Protocol):
         ...
 
 
+class SplitLayouts:
+    """One split opened once per input layout (window kind, samples) of the pairs run on it.
+
+    A pair reads the IMU window as it was trained to (``SampleSettings.input_window`` and
+    ``input_samples``): an LSTM on the pooled window and a Transformer on the last w
+    samples are evaluated together, each on its own inputs.
+    """
+
+    def __init__(self, config: DataConfig, split: Split, stats: NormalizationStats) -> None:
+        self._config, self._split, self._stats = config, split, stats
+        self._open: dict[tuple[str, int], HelmetPoserDataset] = {}
+
+    def __call__(self, sample: SampleSettings) -> HelmetPoserDataset:
+        """The split with ``sample``'s input layout (opened on first use)."""
+        key = input_layout(sample)
+        if key not in self._open:
+            base = self._config.sample
+            layout = replace(
+                base, input_window=sample.input_window, input_samples=sample.input_samples
+            )
+            dataset = open_split(replace(self._config, sample=layout), self._split, self._stats)
+            if dataset is None:
+                raise EvaluationError(f"protocol {self._config.protocol!r}: no {self._split} split")
+            self._open[key] = dataset
+        return self._open[key]
+
+
+def input_layout(sample: SampleSettings) -> tuple[str, int]:
+    """``(input_window, input_samples)``: what a network reads of each window."""
+    return sample.input_window, sample.input_samples
+
+
 def evaluate_sequence(
     runs: Sequence[tuple[BaselinePair, Sequence[Feed]]],
     dataset: HelmetPoserDataset,
@@ -478,17 +518,24 @@ def evaluate_sequence(
     device: str | torch.device = "cpu",
     references: ReferenceFit | None = None,
     extra: Mapping[str, tuple[str, np.ndarray]] | None = None,
+    layouts: Callable[[SampleSettings], HelmetPoserDataset] | None = None,
 ) -> SequenceEvaluation:
     """Evaluate the reference rows, every ``(pair, feeds)`` and extra rows on one sequence.
 
     Args:
         runs: The pairs and the feeds to run each with (all trained on the same data).
-        dataset: The test split, normalized with the pairs' training statistics.
+        dataset: The test split, normalized with the pairs' training statistics (the
+            reference rows' inputs).
         sequence_id: The sequence.
         device: Where to run the networks.
         references: What the reference rows are fitted with (default: the first pair).
         extra: More rows, ``name -> (feed, (K, 6) prediction)`` in the IMU frame, physical
             units (a scored predictor, :mod:`baselines.scoring`).
+        layouts: The split in a pair's input layout (:class:`SplitLayouts`); None: every
+            pair must read ``dataset``'s.
+
+    Raises:
+        EvaluationError: A pair's input layout is not ``dataset``'s and no ``layouts``.
     """
     if references is None:
         if not runs:
@@ -508,12 +555,27 @@ def evaluate_sequence(
     feeds: dict[str, str] = dict(REFERENCE_ROWS)
     seeds: dict[str, int | str] = dict.fromkeys(predictions, "")
     selected: dict[str, str] = dict.fromkeys(predictions, "")
+    own_inputs: dict[tuple[tuple[str, int], bool], SequenceInputs] = {
+        (input_layout(dataset.sample), False): inputs,
+        (input_layout(dataset.sample), True): with_context,
+    }
     for pair, pair_feeds in runs:
         history = pair.run.data.sample.resolved_history
+        layout = input_layout(pair.run.data.sample)
+        if (layout, pair.context) not in own_inputs:
+            if layouts is None:
+                raise EvaluationError(
+                    f"{pair.path}: trained on the {layout[0]} window (w={layout[1]}), the split "
+                    f"holds the {input_layout(dataset.sample)[0]} window; pass layouts="
+                    "SplitLayouts(...) so that it reads its own inputs"
+                )
+            own_inputs[(layout, pair.context)] = load_sequence_inputs(
+                layouts(pair.run.data.sample), sequence_id, context=pair.context
+            )
         for feed in pair_feeds:
             normalized = predict_sequence(
                 pair.models,
-                with_context if pair.context else inputs,
+                own_inputs[(layout, pair.context)],
                 feed=feed,
                 history=history,
                 anchor=pair.anchor_noise,
@@ -723,7 +785,8 @@ def evaluate_pairs(
             f"protocol {config.protocol!r} under {config.root} has no test sequence to evaluate"
         )
     chosen = list(sequences) if sequences else list(dataset.sequence_ids)
-    results = [evaluate_sequence(runs, dataset, s, device=device) for s in chosen]
+    layouts = SplitLayouts(config, "test", pairs[0].stats)
+    results = [evaluate_sequence(runs, dataset, s, device=device, layouts=layouts) for s in chosen]
     rows = [row for r in results for row in r.rows]
     source = data_source(dataset.root)
     selected_on_test = any(p.selected_on == "test" for p in pairs)

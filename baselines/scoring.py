@@ -47,6 +47,7 @@ from baselines.evaluate import (
     EvaluationError,
     EvaluationResult,
     ReferenceFit,
+    SplitLayouts,
     default_feeds,
     evaluate_sequence,
     rows_to_markdown,
@@ -294,6 +295,7 @@ def score_predictor(
     if dataset is None or not dataset.sequence_ids:
         raise EvaluationError(f"protocol {protocol!r} under {root} has no test sequence to score")
     runs = [(p, list(default_feeds(p))) for p in pairs]
+    layouts = SplitLayouts(data, "test", stats)
     results = []
     for sequence in dataset.sequence_ids:
         prepared = dataset.sequence(sequence).imu(dataset.imu)
@@ -308,6 +310,7 @@ def score_predictor(
                 sequence,
                 references=fit,
                 extra={name: (feed, values)},
+                layouts=layouts,
             )
         )
     rows = [row for r in results for row in r.rows]

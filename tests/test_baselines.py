@@ -729,3 +729,48 @@ def test_tables_cli_on_present_data(
     with pytest.raises(SystemExit):
         tables_main(["--root", str(twin_root), "--out", str(tmp_path), "--tables", "tb99"])
     assert "no table tb99; choose from tb3," in capsys.readouterr().err
+
+
+def test_pairs_with_other_input_windows_are_each_evaluated_on_their_own_inputs(
+    twin_root: Path, lstm_run: Path, tmp_path: Path
+) -> None:
+    """A pooled-window pair scores the same alone as beside a last-window pair (and in front).
+
+    Before, every pair of one evaluation read the first pair's input layout: the demo's
+    paper-setup pairs (last w = 10) were scored on the pooled window of the pair before them.
+    """
+    from baselines.checkpoints import BaselinePair
+    from baselines.evaluate import (
+        EvaluationError,
+        EvaluationResult,
+        SplitLayouts,
+        evaluate_sequence,
+    )
+
+    pooled_out = tmp_path / "pooled"
+    sample = replace(PAPER.data.sample, input_window="pooled")
+    train(replace(tiny_config(twin_root, pooled_out, epochs=2).with_data(sample=sample)))
+    last = load_pair(lstm_run, "best")
+    pooled = load_pair(pooled_out, "best")
+    assert last.run.data.sample.input_window == "last" and last.stats == pooled.stats
+
+    def network_rows(result: EvaluationResult, pair: BaselinePair) -> dict[tuple[str, str], float]:
+        name = f"{pair.label} teacher-forced"
+        return {
+            (str(r["sequence"]), str(r["row"])): float(r["delta_alpha_reduction"])
+            for r in result.rows
+            if str(r["row"]).startswith(name)
+        }
+
+    feeds = ("teacher-forced",)
+    alone = network_rows(evaluate_pairs([pooled], feeds=feeds, plots=False), pooled)
+    behind = network_rows(evaluate_pairs([last, pooled], feeds=feeds, plots=False), pooled)
+    assert alone and alone == behind
+    # without the layouts a mismatched pair is refused, not scored on the wrong inputs
+    layouts = SplitLayouts(last.run.data, "test", last.stats)
+    dataset = layouts(last.run.data.sample)
+    sequence = dataset.sequence_ids[0]
+    with pytest.raises(EvaluationError, match="pooled window"):
+        evaluate_sequence([(pooled, ["teacher-forced"])], dataset, sequence)
+    own = load_sequence_inputs(layouts(pooled.run.data.sample), sequence)
+    assert not torch.equal(own.imu, load_sequence_inputs(dataset, sequence).imu)
