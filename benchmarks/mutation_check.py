@@ -7,7 +7,7 @@ same tests pass (run them plainly to see that).
 
 Usage::
 
-    python benchmarks/mutation_check.py            # all three mutations
+    python benchmarks/mutation_check.py            # all four mutations
     python benchmarks/mutation_check.py labels     # one of them
 """
 
@@ -45,6 +45,14 @@ CHECKS: dict[str, tuple[list[str], list[str], int]] = {
     "truth_rows": (
         ["tests/test_truth_rows.py"],
         ["tests/test_truth_rows.py::test_truth_rows_are_the_twins_truth_of_each_window"],
+        1,
+    ),
+    "se_dof": (
+        ["tests/test_intrinsics_honest.py"],
+        [
+            "tests/test_intrinsics_honest.py::"
+            "test_block_jackknife_covers_the_truth_where_two_blocks_carry_the_excitation"
+        ],
         1,
     ),
 }

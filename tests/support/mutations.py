@@ -10,7 +10,9 @@ original (``from X import f`` included), before the test modules are imported:
 - ``time_offset``: every estimated calibration's time offset (``groundtruth.calibration.
   calibrate``) wrong by +0.5 ms;
 - ``truth_rows``: the baselines' truth rows (``baselines.evaluate.true_window_bias``) scaled
-  by -3 and shifted by 7 windows.
+  by -3 and shifted by 7 windows;
+- ``se_dof``: the intrinsics' standard errors with the block count's degrees of freedom
+  (``groundtruth.intrinsics._solver.effective_dof`` returns ``G - 1``: before version 6).
 
 Subprocesses that the tests start (the command lines) run unmutated: the check is about the
 tests that compare in-process results with an independent truth.
@@ -83,10 +85,25 @@ def _break_truth_rows(original: Callable[..., Any]) -> Callable[..., Any]:
     return true_window_bias
 
 
+def _block_count_dof(original: Callable[..., Any]) -> Callable[..., Any]:
+    import numpy as np
+
+    def effective_dof(shift_variance: Any) -> Any:
+        v = np.asarray(shift_variance)
+        return np.full(v.shape[1], v.shape[0] - 1.0)
+
+    return effective_dof
+
+
 MUTATIONS: dict[str, tuple[str, str, Callable[[Any], Any]]] = {
     "labels": ("helmetposer_data.groundtruth.pipeline", "compute_ground_truth", _shift_labels),
     "time_offset": ("helmetposer_data.groundtruth.calibration", "calibrate", _offset_time),
     "truth_rows": ("baselines.evaluate", "true_window_bias", _break_truth_rows),
+    "se_dof": (
+        "helmetposer_data.groundtruth.intrinsics._solver",
+        "effective_dof",
+        _block_count_dof,
+    ),
 }
 
 
