@@ -42,8 +42,9 @@ Chain (``--chain N``): N running (``--chain-motion``) twin recordings (G_r, H_r,
 with parts of its truth replaced by the twin's exact values (true gravity direction, true
 motion acceleration, the noise-free Vicon poses through the pipeline's spline at the true
 mounting and times, cut-offs (8, 6) / (16, 16) / none, the exact specific force, robust or
-plain weights); per variant the mean and RMS over the recordings of the error of the column
-that sees gravity [%] and the RMS z of that column.
+plain weights; at (16, 16) also without the jointly solved lever arm and tilt, and with
+their Jacobian from the (8, 6) Hz fit); per variant the mean and RMS over the recordings of
+the error of the column that sees gravity (or ``--chain-column``) [%] and its RMS z.
 """
 
 from __future__ import annotations
@@ -355,6 +356,17 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
         name = f"pipeline {cut[0]:g},{cut[1]:g} Hz"
         est = _accel_fit(sm, f_v, jac, cut[0])
         out[name] = (est.E - ref_cal, est.standard_error)
+        if cut == (8.0, 6.0):
+            smooth_jac = jac
+        if cut == (16.0, 16.0):
+            est = _accel_fit(sm, f_v, None, cut[0])
+            out[name + ", lever arm and tilt not solved"] = (est.E - ref_cal, est.standard_error)
+            if smooth_jac.shape == jac.shape:
+                est = _accel_fit(sm, f_v, smooth_jac, cut[0])
+                out[name + ", their Jacobian from the 8,6 Hz fit"] = (
+                    est.E - ref_cal,
+                    est.standard_error,
+                )
         if cut == (8.0, 6.0):
             est = _accel_fit(sm, f_v, jac, cut[0], "none")
             out[name + ", plain weights"] = (est.E - ref_cal, est.standard_error)
