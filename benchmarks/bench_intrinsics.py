@@ -394,6 +394,16 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
                     est.E - ref,
                     est.standard_error,
                 )
+            # the same noise-free poses at the estimated mounting, the lever arm solved
+            track = transform_track(
+                interpolate_vicon(clean, t_true, smoothing=(16.0, 16.0)), cal.R_HI, cal.p_HI
+            )
+            _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
+            est = _accel_fit(sm, f_c, jac, 16.0)
+            out["noise-free Vicon, estimated mounting, 16,16 Hz"] = (
+                est.E - ref_cal,
+                est.standard_error,
+            )
             f_true = np.asarray(truth[f"{imu}/f_I"])[idx]
             for loss in ("tukey", "none"):
                 est = _accel_fit(sm, f_true, None, None, loss)
