@@ -42,8 +42,9 @@ Chain (``--chain N``): N running (``--chain-motion``) twin recordings (G_r, H_r,
 with parts of its truth replaced by the twin's exact values (true gravity direction, true
 motion acceleration, the noise-free Vicon poses through the pipeline's spline at the true
 mounting and times, cut-offs (8, 6) / (16, 16) / none, the exact specific force, robust or
-plain weights; at (16, 16) also without the jointly solved lever arm and tilt, and with
-their Jacobian from the (8, 6) Hz fit); per variant the mean and RMS over the recordings of
+plain weights; at (16, 16) also plain weights, without the jointly solved lever arm and
+tilt, with their Jacobian from the (8, 6) Hz fit, and the noise-free or measured poses at the
+estimated mounting and clock); per variant the mean and RMS over the recordings of
 the error of the column that sees gravity (or ``--chain-column``) [%] and its RMS z.
 """
 
@@ -361,6 +362,8 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
         if cut == (16.0, 16.0):
             est = _accel_fit(sm, f_v, None, cut[0])
             out[name + ", lever arm and tilt not solved"] = (est.E - ref_cal, est.standard_error)
+            est = _accel_fit(sm, f_v, jac, cut[0], "none")
+            out[name + ", plain weights"] = (est.E - ref_cal, est.standard_error)
             if smooth_jac.shape == jac.shape:
                 est = _accel_fit(sm, f_v, smooth_jac, cut[0])
                 out[name + ", their Jacobian from the 8,6 Hz fit"] = (
@@ -401,6 +404,30 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
             _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
             est = _accel_fit(sm, f_c, jac, 16.0)
             out["noise-free Vicon, estimated mounting, 16,16 Hz"] = (
+                est.E - ref_cal,
+                est.standard_error,
+            )
+            track = transform_track(
+                interpolate_vicon(clean, smp.t, smoothing=(16.0, 16.0)), cal.R_HI, cal.p_HI
+            )
+            _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
+            est = _accel_fit(sm, f_c, jac, 16.0)
+            out["noise-free Vicon, estimated mounting and clock, 16,16 Hz"] = (
+                est.E - ref_cal,
+                est.standard_error,
+            )
+            noisy = SimpleNamespace(
+                t=tv,
+                p=np.asarray(truth["vicon/p_WH_meas"]),
+                q_wxyz=np.asarray(truth["vicon/q_WH_meas_wxyz"]),
+                valid=np.ones(tv.size, bool),
+            )
+            track = transform_track(
+                interpolate_vicon(noisy, smp.t, smoothing=(16.0, 16.0)), cal.R_HI, cal.p_HI
+            )
+            _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
+            est = _accel_fit(sm, f_c, jac, 16.0)
+            out["measured Vicon (level world), estimated mounting and clock, 16,16 Hz"] = (
                 est.E - ref_cal,
                 est.standard_error,
             )
