@@ -342,6 +342,7 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
         q_wxyz=np.asarray(truth["vicon/q_WH_wxyz"]),
         valid=np.ones(tv.size, bool),
     )
+    smooth_jac: np.ndarray | None = None  # the (8, 6) pass's, for the (16, 16) one
     for cut in ((8.0, 6.0), (16.0, 16.0)):
         spline = _stages._fit(front, front.vicon_rt, config, cut)
         smp = _stages.samples_of(replace(front, spline=spline), cal, config)
@@ -357,20 +358,19 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
         name = f"pipeline {cut[0]:g},{cut[1]:g} Hz"
         est = _accel_fit(sm, f_v, jac, cut[0])
         out[name] = (est.E - ref_cal, est.standard_error)
-        if cut == (8.0, 6.0):
-            smooth_jac = jac
         if cut == (16.0, 16.0):
             est = _accel_fit(sm, f_v, None, cut[0])
             out[name + ", lever arm and tilt not solved"] = (est.E - ref_cal, est.standard_error)
             est = _accel_fit(sm, f_v, jac, cut[0], "none")
             out[name + ", plain weights"] = (est.E - ref_cal, est.standard_error)
-            if smooth_jac.shape == jac.shape:
+            if smooth_jac is not None and smooth_jac.shape == jac.shape:
                 est = _accel_fit(sm, f_v, smooth_jac, cut[0])
                 out[name + ", their Jacobian from the 8,6 Hz fit"] = (
                     est.E - ref_cal,
                     est.standard_error,
                 )
         if cut == (8.0, 6.0):
+            smooth_jac = jac
             est = _accel_fit(sm, f_v, jac, cut[0], "none")
             out[name + ", plain weights"] = (est.E - ref_cal, est.standard_error)
             C = cal.R_HI.T @ R_true  # true IMU frame -> the calibration's
@@ -397,40 +397,25 @@ def _chain_variants(folder: Path, sequence: str, seed: int, args: argparse.Names
                     est.E - ref,
                     est.standard_error,
                 )
-            # the same noise-free poses at the estimated mounting, the lever arm solved
-            track = transform_track(
-                interpolate_vicon(clean, t_true, smoothing=(16.0, 16.0)), cal.R_HI, cal.p_HI
-            )
-            _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
-            est = _accel_fit(sm, f_c, jac, 16.0)
-            out["noise-free Vicon, estimated mounting, 16,16 Hz"] = (
-                est.E - ref_cal,
-                est.standard_error,
-            )
-            track = transform_track(
-                interpolate_vicon(clean, smp.t, smoothing=(16.0, 16.0)), cal.R_HI, cal.p_HI
-            )
-            _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
-            est = _accel_fit(sm, f_c, jac, 16.0)
-            out["noise-free Vicon, estimated mounting and clock, 16,16 Hz"] = (
-                est.E - ref_cal,
-                est.standard_error,
-            )
+            # poses through the pipeline's spline at the estimated mounting, the lever arm
+            # solved: noise-free at the true and at the pipeline's times, then measured
             noisy = SimpleNamespace(
                 t=tv,
                 p=np.asarray(truth["vicon/p_WH_meas"]),
                 q_wxyz=np.asarray(truth["vicon/q_WH_meas_wxyz"]),
                 valid=np.ones(tv.size, bool),
             )
-            track = transform_track(
-                interpolate_vicon(noisy, smp.t, smoothing=(16.0, 16.0)), cal.R_HI, cal.p_HI
-            )
-            _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
-            est = _accel_fit(sm, f_c, jac, 16.0)
-            out["measured Vicon (level world), estimated mounting and clock, 16,16 Hz"] = (
-                est.E - ref_cal,
-                est.standard_error,
-            )
+            for label, poses, times in (
+                ("noise-free Vicon, estimated mounting", clean, t_true),
+                ("noise-free Vicon, estimated mounting and clock", clean, smp.t),
+                ("measured Vicon (level world), estimated mounting and clock", noisy, smp.t),
+            ):
+                track = transform_track(
+                    interpolate_vicon(poses, times, smoothing=(16.0, 16.0)), cal.R_HI, cal.p_HI
+                )
+                _, f_c = intr.truth_from_track(track, float(truth["gravity"]))
+                est = _accel_fit(sm, f_c, jac, 16.0)
+                out[f"{label}, 16,16 Hz"] = (est.E - ref_cal, est.standard_error)
             f_true = np.asarray(truth[f"{imu}/f_I"])[idx]
             for loss in ("tukey", "none"):
                 est = _accel_fit(sm, f_true, None, None, loss)

@@ -28,35 +28,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from helmetposer_data import synthetic
 from helmetposer_data.bag import read_sequence
-from helmetposer_data.config import GroundTruthConfig
-from helmetposer_data.groundtruth import GroundTruth, compute_ground_truth
-from helmetposer_data.synthetic.labels import delivered_truth
+from helmetposer_data.groundtruth import GroundTruth
 from tests.support.effects import versus_clean
 from tests.support.label_floor import edge_floor, rms
-
-IMUS = {"livox": "/livox/imu", "vectornav": "/vectorNAV/IMU"}
-ACC_UNITS = {"livox": "g", "vectornav": "m/s^2"}
-
-
-def _run(root: Path, duration: float, seed: int) -> dict[str, dict[str, object]]:
-    synthetic.generate_sequence(root, "A_r", duration_s=duration, seed=seed, clean_companion=True)
-    out: dict[str, dict[str, object]] = {}
-    for variant, stem in (("main", "A_r"), ("clean", "A_r.clean"), ("noise", "A_r.noise")):
-        truth = synthetic.load_truth(root / f"{stem}.truth.npz")
-        recording = read_sequence(root / f"{stem}.bag", IMUS, "/vicon/helmet", acc_units=ACC_UNITS)
-        config = GroundTruthConfig(gravity=truth.gravity)
-        out[variant] = {
-            "truth": truth,
-            **{i: compute_ground_truth(recording.imus[i], recording.vicon, config) for i in IMUS},
-        }
-    return out
-
-
-def _versus_truth(run: dict[str, dict[str, object]], variant: str, imu: str, kind: str):
-    gt = run[variant][imu]
-    assert isinstance(gt, GroundTruth)
-    truth = delivered_truth(run[variant]["truth"], imu, gt.calibration, gt.windows, t=gt.t)
-    return getattr(gt.biases, f"bias_{kind}") - getattr(truth, f"bias_{kind}")
+from tests.support.twin_labels import (
+    ACC_UNITS,
+    IMUS,
+    compare_with_smoother,
+    realistic_run,
+    versus_truth,
+)
 
 
 def basic_rows() -> None:
@@ -66,14 +47,8 @@ def basic_rows() -> None:
     IMU and sensor the range over axes and motions of our labels' RMS against the delivered
     truth, the analytic raw-edge floor and the ratio, and gtsam's batch smoother's ratio.
     """
-    from helmetposer_data.groundtruth.calibration import Calibration
-    from tests.support.gtsam_smoother import (
-        rms_per_axis,
-        shared_windows,
-        smooth_biases,
-        twin_settings,
-    )
-    from tests.test_independent_labels import DURATION_S, _labels
+    from tests.support.gtsam_smoother import rms_per_axis
+    from tests.test_independent_labels import DURATION_S
 
     cells: dict[tuple[str, str], list[np.ndarray]] = {}
     floors: dict[tuple[str, str], float] = {}
@@ -88,34 +63,11 @@ def basic_rows() -> None:
             recording = read_sequence(paths.bag, IMUS, "/vicon/helmet", acc_units=ACC_UNITS)
             truth = synthetic.load_truth(paths.truth)
             for imu in IMUS:
-                calibration = Calibration.from_known(
-                    truth[f"{imu}/R_HI"],
-                    truth[f"{imu}/p_HI"],
-                    float(truth[f"{imu}/clock_offset_s"]),
-                )
-                config = GroundTruthConfig(gravity=truth.gravity)
-                ours = compute_ground_truth(
-                    recording.imus[imu], recording.vicon, config, calibration
-                )
-                theirs = smooth_biases(
-                    recording.imus[imu],
-                    recording.vicon,
-                    calibration.R_HI,
-                    calibration.p_HI,
-                    calibration.time_offset_s,
-                    twin_settings(truth, imu),
-                    first_window_at=float(ours.windows.t0[0]),
-                )
-                n = shared_windows(ours.windows.t0, ours.windows.t1, theirs)
-                valid = ours.valid[:n] & theirs.valid[:n]
-                true = delivered_truth(truth, imu, calibration, ours.windows, t=ours.t)
-                floor = edge_floor(truth, imu)
+                both = compare_with_smoother(recording, truth, imu)
                 for kind in ("acc", "gyro"):
-                    truth_k = getattr(true, f"bias_{kind}")[:n]
-                    mine = rms_per_axis(_labels(ours, kind, n) - truth_k, valid)
-                    smoother = rms_per_axis(_labels(theirs, kind, n) - truth_k, valid)
+                    mine, smoother = (rms_per_axis(e, both.valid) for e in both.errors(kind))
                     cells.setdefault((imu, kind), []).append(np.stack([mine, smoother]))
-                    floors[(imu, kind)] = float(floor[kind])
+                    floors[(imu, kind)] = float(both.floor[kind])
     print(f"\nNoise-only twins A_w, A_r, A_c, {DURATION_S:.0f} s, known calibration\n")
     print("| IMU | sensor | ours vs truth | raw-edge floor | ours / floor | gtsam / floor |")
     print("| --- | --- | --- | ---: | --- | --- |")
@@ -142,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         basic_rows()
         return 0
     with tempfile.TemporaryDirectory() as tmp:
-        run = _run(Path(tmp), args.duration, args.seed)
+        run = realistic_run(Path(tmp), "A_r", args.duration, args.seed)
     print(f"Realistic twin A_r, {args.duration:.0f} s, seed {args.seed}\n")
     print("| IMU | sensor | vs truth / floor | floor | floor / raw-edge cap (x y z) |")
     print("| --- | --- | ---: | ---: | --- |")
@@ -151,9 +103,9 @@ def main(argv: list[str] | None = None) -> int:
         assert isinstance(main_gt, GroundTruth) and isinstance(noise_gt, GroundTruth)
         valid = main_gt.valid & noise_gt.valid
         for kind in ("acc", "gyro"):
-            floor = rms(_versus_truth(run, "noise", imu, kind), valid)
+            floor = rms(versus_truth(run, "noise", imu, kind), valid)
             pooled_floor = float(np.sqrt(np.mean(floor**2)))
-            pooled = float(np.sqrt(np.mean(rms(_versus_truth(run, "main", imu, kind), valid) ** 2)))
+            pooled = float(np.sqrt(np.mean(rms(versus_truth(run, "main", imu, kind), valid) ** 2)))
             cap = edge_floor(run["noise"]["truth"], imu)[kind]
             shares = " ".join(f"{v:.2f}" for v in floor / cap)
             print(

@@ -27,29 +27,27 @@ import pytest
 from helmetposer_data import so3, synthetic
 from helmetposer_data.bag import AccUnit, RecordedSequence, read_sequence
 from helmetposer_data.config import GroundTruthConfig
-from helmetposer_data.groundtruth import GroundTruth, compute_ground_truth
+from helmetposer_data.groundtruth import compute_ground_truth
 from helmetposer_data.groundtruth.calibration import Calibration
 from helmetposer_data.streams import ViconArrays
 from helmetposer_data.synthetic import SyntheticTruth
-from helmetposer_data.synthetic.labels import delivered_truth
 from tests.support.gtsam_smoother import (
     EUROC_ADIS16448,
     EurocRecording,
-    SmootherResult,
     SmootherSettings,
     interpolate_poses,
     load_euroc,
     rms_per_axis,
     shared_windows,
     smooth_biases,
-    twin_settings,
 )
 from tests.support.label_floor import (
-    edge_floor,
     edge_floor_from_noise,
     mean_offset,
     mean_offset_bound,
 )
+from tests.support.twin_labels import compare_with_smoother
+from tests.support.twin_labels import labels as window_labels
 
 IMUS = {"livox": "/livox/imu", "vectornav": "/vectorNAV/IMU"}
 ACC_UNITS: dict[str, AccUnit] = {"livox": "g", "vectornav": "m/s^2"}
@@ -72,12 +70,6 @@ EUROC_EDGE_FLOOR = edge_floor_from_noise(
     vicon_interval_s=0.01,
     gravity=EUROC_GRAVITY,
 )
-
-
-def _labels(source: GroundTruth | SmootherResult, kind: str, n: int) -> np.ndarray:
-    """The first ``n`` per-window labels of either generator."""
-    biases = source.biases if isinstance(source, GroundTruth) else source
-    return np.asarray(getattr(biases, f"bias_{kind}"))[:n]
 
 
 # --------------------------------------------------------------------------- pose interpolation
@@ -123,38 +115,19 @@ def test_twin_labels_and_gtsam_match_the_truth_within_the_noise_floor(
     twins: dict[str, Twin], sequence_id: str, imu: str
 ) -> None:
     recording, truth = twins[sequence_id]
-    calibration = Calibration.from_known(
-        truth[f"{imu}/R_HI"], truth[f"{imu}/p_HI"], float(truth[f"{imu}/clock_offset_s"])
-    )
-    ours = compute_ground_truth(
-        recording.imus[imu], recording.vicon, GroundTruthConfig(gravity=truth.gravity), calibration
-    )
-    theirs = smooth_biases(
-        recording.imus[imu],
-        recording.vicon,
-        calibration.R_HI,
-        calibration.p_HI,
-        calibration.time_offset_s,
-        twin_settings(truth, imu),
-        first_window_at=float(ours.windows.t0[0]),
-    )
+    both = compare_with_smoother(recording, truth, imu)
+    theirs, valid, floor = both.theirs, both.valid, both.floor
     # The same windows; Levenberg-Marquardt converged.
-    n = shared_windows(ours.windows.t0, ours.windows.t1, theirs)
     assert 0 < theirs.iterations < 50 and theirs.error_final < 1e-3 * theirs.error_initial
-    valid = ours.valid[:n] & theirs.valid[:n]
     assert valid.mean() > 0.9
-    # The truth of our windows (the first n are gtsam's too: shared_windows checked the times).
-    true = delivered_truth(truth, imu, calibration, ours.windows, t=ours.t)
-    floor = edge_floor(truth, imu)
     for kind in ("acc", "gyro"):
-        truth_k = getattr(true, f"bias_{kind}")[:n]
+        ours_error, smoother_errors = both.errors(kind)
         # Ours: per-window noise well below the raw-edge floor, and no mean offset beyond
         # what that noise explains. Measured (python benchmarks/bench_realistic_floor.py
         # --basic, pipeline version 6): 0.0071-0.0099 m/s^2 against 0.051 (0.14-0.19x),
         # 0.91-1.23e-3 rad/s against 2.85e-3 (0.32-0.43x); version 4, before the IMU-aided
         # Vicon, 0.41-0.53x. The caps are test_realistic_twin.py's (0.3x / 0.6x), so a
         # pipeline that lost the aiding fails here.
-        ours_error = _labels(ours, kind, n) - truth_k
         ours_rms = rms_per_axis(ours_error, valid)
         share = 0.3 if kind == "acc" else 0.6
         assert (ours_rms < share * floor[kind]).all(), (kind, ours_rms, floor[kind])
@@ -163,7 +136,7 @@ def test_twin_labels_and_gtsam_match_the_truth_within_the_noise_floor(
         assert (offset < bound).all(), (kind, offset, bound)
         # gtsam pools ~10 s of windows through the random walk: within a quarter of the
         # single-window floor (measured 0.007-0.074x it).
-        smoother_error = rms_per_axis(_labels(theirs, kind, n) - truth_k, valid)
+        smoother_error = rms_per_axis(smoother_errors, valid)
         assert (smoother_error < 0.25 * floor[kind]).all(), (kind, smoother_error, floor[kind])
 
 
@@ -209,7 +182,7 @@ def test_euroc_per_window_rms_against_the_reference_biases(euroc: EurocRecording
     ref_acc, ref_gyro = euroc.reference_window_bias(theirs.t, theirs.start[:n], theirs.stop[:n])
     ref = {"acc": ref_acc, "gyro": ref_gyro}
     for kind in ("acc", "gyro"):
-        labels, smooth = _labels(ours, kind, n), _labels(theirs, kind, n)
+        labels, smooth = window_labels(ours, kind, n), window_labels(theirs, kind, n)
         denoised = getattr(ours, f"bias_{kind}_denoised")[:n]
         # The label noise on this recording, without the reference: the per-window labels'
         # scatter about their own denoised track (measured 0.025-0.036 m/s^2,

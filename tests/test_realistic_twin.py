@@ -16,22 +16,15 @@ the clean companion (issue 10's proof).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from helmetposer_data import synthetic
-from helmetposer_data.bag import read_sequence
-from helmetposer_data.config import GroundTruthConfig
-from helmetposer_data.groundtruth import GroundTruth, compute_ground_truth
+from helmetposer_data.groundtruth import GroundTruth
 from helmetposer_data.groundtruth.screening import REASONS
-from helmetposer_data.synthetic.labels import delivered_truth
 from tests.support.effects import versus_clean
 from tests.support.label_floor import edge_floor, mean_offset, mean_offset_bound, rms
+from tests.support.twin_labels import IMUS, Run, realistic_run, versus_truth
 
-IMUS = {"livox": "/livox/imu", "vectornav": "/vectorNAV/IMU"}
-ACC_UNITS = {"livox": "g", "vectornav": "m/s^2"}
 #: Every jump of the twin (5-15 mm) from 6 mm up must be screened (issue 14's bound); at 0.5 mm
 #: Vicon noise the screening finds 84 % of injected 5 mm jumps and all of 6 mm
 #: (``benchmarks/bench_groundtruth.py --screening``); running's heel strikes hide some 5 mm ones.
@@ -39,30 +32,8 @@ DETECTABLE_JUMP_M = 0.006
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, object]]:
-    root: Path = tmp_path_factory.mktemp("realistic")
-    synthetic.generate_sequence(root, "A_r", duration_s=120.0, clean_companion=True)
-    out: dict[str, dict[str, object]] = {}
-    for variant, stem in (("main", "A_r"), ("clean", "A_r.clean"), ("noise", "A_r.noise")):
-        truth = synthetic.load_truth(root / f"{stem}.truth.npz")
-        recording = read_sequence(root / f"{stem}.bag", IMUS, "/vicon/helmet", acc_units=ACC_UNITS)
-        config = GroundTruthConfig(gravity=truth.gravity)
-        out[variant] = {
-            "truth": truth,
-            **{
-                imu: compute_ground_truth(recording.imus[imu], recording.vicon, config)
-                for imu in IMUS
-            },
-        }
-    return out
-
-
-def _versus_truth(run, variant: str, imu: str, kind: str, valid: np.ndarray) -> np.ndarray:
-    """Per-window label minus the delivered truth of ``variant``."""
-    gt = run[variant][imu]
-    truth = delivered_truth(run[variant]["truth"], imu, gt.calibration, gt.windows, t=gt.t)
-    diff: np.ndarray = getattr(gt.biases, f"bias_{kind}") - getattr(truth, f"bias_{kind}")
-    return diff
+def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
+    return realistic_run(tmp_path_factory.mktemp("realistic"), "A_r", duration_s=120.0)
 
 
 def _pooled(diff: np.ndarray, valid: np.ndarray) -> float:
@@ -76,7 +47,7 @@ def test_labels_match_the_delivered_truth_within_15_percent_of_the_noise_floor(
 ) -> None:
     main, noise = run["main"][imu], run["noise"][imu]
     valid = main.valid & noise.valid
-    floor = rms(_versus_truth(run, "noise", imu, kind, valid), valid)
+    floor = rms(versus_truth(run, "noise", imu, kind), valid)
     # The floor is the noise's, not the pipeline's: below the analytic raw-edge floor. The
     # IMU-aided Vicon (pipeline version 5) takes the Vicon's noise without the motion, so the
     # floor is well below raw edges (measured 0.16-0.21x the cap for acc, 0.36-0.43x for
@@ -85,7 +56,7 @@ def test_labels_match_the_delivered_truth_within_15_percent_of_the_noise_floor(
     # floor sqrt(0.01^2 + 0.1^2) = 0.1 > 0.015; gyro 5.1 > 1.7 mrad/s).
     cap = edge_floor(run["noise"]["truth"], imu)[kind]
     assert (floor < (0.3 if kind == "acc" else 0.6) * cap).all(), (kind, floor, cap)
-    diff = _versus_truth(run, "main", imu, kind, valid)
+    diff = versus_truth(run, "main", imu, kind)
     # Issue 14's target. Measured (seed 0, 120 s; `python benchmarks/bench_realistic_floor.py`
     # prints these figures): acc 1.009 (livox) / 1.018 (vectornav), gyro
     # 1.001 / 1.001; floors 0.0102 / 0.0090 m/s^2 and 1.13 / 1.12 mrad/s pooled over the axes
