@@ -44,6 +44,7 @@ __all__ = [
     "aid_vicon",
     "aided_positions",
     "aided_rotations",
+    "aiding_summary",
     "dead_reckoning",
 ]
 
@@ -444,11 +445,20 @@ class AidedVicon:
 
     def summary(self) -> dict[str, object]:
         """JSON-friendly summary (``GroundTruth.report["vicon_aiding"]``)."""
-        off = {"applied": False, "reason": "off"}
         return {
-            "rotations": off if self.rotations is None else self.rotations.summary(),
-            "positions": off if self.positions is None else self.positions.summary(),
+            "rotations": _off() if self.rotations is None else self.rotations.summary(),
+            "positions": _off() if self.positions is None else self.positions.summary(),
         }
+
+
+def _off() -> dict[str, object]:
+    """The summary of a kind that the settings switched off (a new dict: reports are edited)."""
+    return {"applied": False, "reason": "off"}
+
+
+def aiding_summary(aided: AidedVicon | None) -> dict[str, object]:
+    """``report["vicon_aiding"]``: what was aided, or both kinds off (``vicon_aiding=None``)."""
+    return aided.summary() if aided is not None else {"rotations": _off(), "positions": _off()}
 
 
 def aid_vicon(

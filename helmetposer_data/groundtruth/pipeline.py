@@ -35,6 +35,7 @@ from helmetposer_data.groundtruth._stages import (
     solve_labels,
     vicon_front_of,
 )
+from helmetposer_data.groundtruth.aiding import aiding_summary
 from helmetposer_data.groundtruth.biases import vicon_deltas
 from helmetposer_data.groundtruth.calibration import Calibration
 from helmetposer_data.groundtruth.preintegration import (
@@ -314,10 +315,7 @@ def _ground_truth(
     )
     report["n_samples_dropped"] = int((~samples.inside).sum())
     report["vicon_smoothing_hz"] = [None if c is None else round(c, 2) for c in samples.smoothing]
-    off = {"applied": False, "reason": "off"}
-    report["vicon_aiding"] = (
-        front.aiding.summary() if front.aiding is not None else {"rotations": off, "positions": off}
-    )
+    report["vicon_aiding"] = aiding_summary(front.aiding)
     report["retiming"] = {"imu": front.imu_clock.summary(), "vicon": front.vicon_clock.summary()}
     report["clock_prior_s"] = front.clock_prior_s
     report["corrected_labels"] = config.corrected_labels
