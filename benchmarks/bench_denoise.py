@@ -439,12 +439,7 @@ def timescale_table(duration: float, seed: int) -> list[str]:
             v = gt.valid
             cells = []
             for timescale in timescales:
-                track = np.hstack(
-                    [
-                        denoise_biases(gt.windows.t_mid, label[:, :3], v, timescale_s=timescale),
-                        denoise_biases(gt.windows.t_mid, label[:, 3:], v, timescale_s=timescale),
-                    ]
-                )
+                track = denoise_biases(gt.windows.t_mid, label, v, timescale_s=timescale)
                 cells.append(_rms_cell(track[v] - reference[v]))
             first = _rms_cell(label[v] - reference[v])
             rows.append(f"| {sequence_id} | {imu} | {first} | " + " | ".join(cells) + " |")
