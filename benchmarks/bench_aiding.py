@@ -39,6 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.bench_broad import rms_norm
 from helmetposer_data import synthetic
 from helmetposer_data.bag import read_sequence
 from helmetposer_data.config import Aiding as Setting
@@ -55,10 +56,6 @@ BROAD = REPO.parent / "shared" / "data" / "broad"
 COLUMN = {"03": 8.1, "07": 13.9, "10": 6.5, "15": 19.8, "24": 10.3, "32": 7.6}
 IMUS = {"livox": "/livox/imu", "vectornav": "/vectorNAV/IMU"}
 ACC_UNITS = {"livox": "g", "vectornav": "m/s^2"}
-
-
-def _rms(diff: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
 
 
 def _config(aiding: Setting, gravity: float) -> GroundTruthConfig:
@@ -83,8 +80,8 @@ def broad(settings: list[Setting]) -> None:
             gt = compute_ground_truth(rec.imu, rec.vicon, _config(aiding, BROAD_GRAVITY))
             v = gt.valid
             non_gap = (gt.reasons != 0) & (gt.reasons != REASONS["vicon_gap"])
-            label = 1e3 * _rms(gt.biases.bias_gyro[v] - rec.rest_bias_gyro)
-            denoised = 1e3 * _rms(gt.bias_gyro_denoised[v] - rec.rest_bias_gyro)
+            label = 1e3 * rms_norm(gt.biases.bias_gyro[v] - rec.rest_bias_gyro)
+            denoised = 1e3 * rms_norm(gt.bias_gyro_denoised[v] - rec.rest_bias_gyro)
             cells.append(f"{label:7.2f} / {denoised:5.2f} / {100 * non_gap.mean():4.1f}")
         print(f"{rec.trial:5} {COLUMN[rec.trial]:6.1f} " + " ".join(f"{c:>22}" for c in cells))
 
@@ -103,8 +100,8 @@ def euroc(settings: list[Setting]) -> None:
                 [np.interp(gt.windows.t_mid, t_ref, state[:, c]) for c in range(11, 17)], 1
             )
             v = gt.valid
-            gyro = 1e3 * _rms(gt.biases.bias_gyro[v] - ref[v, :3])
-            acc = _rms(gt.biases.bias_acc[v] - ref[v, 3:])
+            gyro = 1e3 * rms_norm(gt.biases.bias_gyro[v] - ref[v, :3])
+            acc = rms_norm(gt.biases.bias_acc[v] - ref[v, 3:])
             cells.append(f"{gyro:.3f} / {acc:.4f}")
             if calibration is not None:  # identity: the medians of docs/GROUNDTRUTH.md section 5
                 diff = np.median(gt.biases.bias_gyro[v], 0) - np.median(ref[:, :3], 0)
@@ -147,8 +144,8 @@ def twin(settings: list[Setting], sequences: list[str], duration: float, seed: i
                         gt = compute_ground_truth(rec.imus[imu], rec.vicon, config)
                         tr = delivered_truth(truth, imu, gt.calibration, gt.windows, t=gt.t)
                         v = gt.valid
-                        gyro = 1e3 * _rms(gt.biases.bias_gyro[v] - tr.bias_gyro[v])
-                        acc = _rms(gt.biases.bias_acc[v] - tr.bias_acc[v])
+                        gyro = 1e3 * rms_norm(gt.biases.bias_gyro[v] - tr.bias_gyro[v])
+                        acc = rms_norm(gt.biases.bias_acc[v] - tr.bias_acc[v])
                         cells.append(f"{gyro:6.2f} / {acc:.4f}")
                     print(f"{stem:12} {imu:9} " + " ".join(f"{c:>16}" for c in cells), flush=True)
 
